@@ -157,8 +157,7 @@ def make_grasp_set(
     missing = uncontrollable_directions(gs)
     if missing:
         raise ObjimpError(
-            f"grasp set ({', '.join(kinds)}) cannot control all six object directions: "
-            + "; ".join(missing)
+            f"grasp set ({', '.join(kinds)}) cannot control all six object directions: " + "; ".join(missing)
         )
     return gs
 

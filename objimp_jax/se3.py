@@ -189,17 +189,21 @@ def rot_to_quat(R: Array) -> Array:
     i = jnp.argmax(cands)
     # Four candidate quaternions, each well conditioned when its pivot is the largest.
     r0 = jnp.sqrt(jnp.maximum(1.0 + tr, 1e-12))
-    q0 = jnp.stack([0.5 * r0, (R[2, 1] - R[1, 2]) / (2 * r0), (R[0, 2] - R[2, 0]) / (2 * r0),
-                    (R[1, 0] - R[0, 1]) / (2 * r0)])
+    q0 = jnp.stack(
+        [0.5 * r0, (R[2, 1] - R[1, 2]) / (2 * r0), (R[0, 2] - R[2, 0]) / (2 * r0), (R[1, 0] - R[0, 1]) / (2 * r0)]
+    )
     r1 = jnp.sqrt(jnp.maximum(1.0 + R[0, 0] - R[1, 1] - R[2, 2], 1e-12))
-    q1 = jnp.stack([(R[2, 1] - R[1, 2]) / (2 * r1), 0.5 * r1, (R[0, 1] + R[1, 0]) / (2 * r1),
-                    (R[0, 2] + R[2, 0]) / (2 * r1)])
+    q1 = jnp.stack(
+        [(R[2, 1] - R[1, 2]) / (2 * r1), 0.5 * r1, (R[0, 1] + R[1, 0]) / (2 * r1), (R[0, 2] + R[2, 0]) / (2 * r1)]
+    )
     r2 = jnp.sqrt(jnp.maximum(1.0 - R[0, 0] + R[1, 1] - R[2, 2], 1e-12))
-    q2 = jnp.stack([(R[0, 2] - R[2, 0]) / (2 * r2), (R[0, 1] + R[1, 0]) / (2 * r2), 0.5 * r2,
-                    (R[1, 2] + R[2, 1]) / (2 * r2)])
+    q2 = jnp.stack(
+        [(R[0, 2] - R[2, 0]) / (2 * r2), (R[0, 1] + R[1, 0]) / (2 * r2), 0.5 * r2, (R[1, 2] + R[2, 1]) / (2 * r2)]
+    )
     r3 = jnp.sqrt(jnp.maximum(1.0 - R[0, 0] - R[1, 1] + R[2, 2], 1e-12))
-    q3 = jnp.stack([(R[1, 0] - R[0, 1]) / (2 * r3), (R[0, 2] + R[2, 0]) / (2 * r3),
-                    (R[1, 2] + R[2, 1]) / (2 * r3), 0.5 * r3])
+    q3 = jnp.stack(
+        [(R[1, 0] - R[0, 1]) / (2 * r3), (R[0, 2] + R[2, 0]) / (2 * r3), (R[1, 2] + R[2, 1]) / (2 * r3), 0.5 * r3]
+    )
     q = jnp.stack([q0, q1, q2, q3])[i]
     q = q / jnp.linalg.norm(q)
     return jnp.where(q[0] < 0, -q, q)

@@ -202,7 +202,9 @@ def test_bad_grasp_sets_are_refused_in_one_line(kinds, R, p, normals, needle):
 def test_per_component_spreads_axis_values_by_grasp_type():
     I3 = np.eye(3)
     gs = grasp.make_grasp_set(
-        ("rigid", "point", "frictionless"), np.stack([I3] * 3), np.array([[0.3, 0, 0], [0, 0.3, 0], [0, 0, 0.3]]),
+        ("rigid", "point", "frictionless"),
+        np.stack([I3] * 3),
+        np.array([[0.3, 0, 0], [0, 0.3, 0], [0, 0, 0.3]]),
         [None, None, (0, 0, 1)],
     )
     vals = np.asarray(gs.per_component(jnp.arange(1.0, 7.0)))

@@ -39,7 +39,7 @@ def test_adjoint_is_a_homomorphism_and_inverse_is_exact():
 
 def _body_twist_fd(R_of_t, p_of_t, t: float, h: float = 1e-6) -> np.ndarray:
     """Body twist of a pose trajectory by central differences: [Rᵀ ṗ; vee(Rᵀ Ṙ)]."""
-    R, p = R_of_t(t), p_of_t(t)
+    R = R_of_t(t)
     Rd = (R_of_t(t + h) - R_of_t(t - h)) / (2 * h)
     pd = (p_of_t(t + h) - p_of_t(t - h)) / (2 * h)
     return np.concatenate([R.T @ pd, np.asarray(se3.vee(jnp.asarray(R.T @ Rd)))])

@@ -1,0 +1,370 @@
+"""The object-impedance coordination law: the object module (eq. 11–15) and the arm module (eq. 16).
+
+The object module runs once per object period for the whole grasp set; the arm module
+runs once per arm period for each arm (``jax.vmap`` over arms). Both are pure functions
+of one world.
+
+Choices the paper leaves open (digest §6), made here and tested in ``tests/test_law.py``:
+
+1. **Restoring stiffness.** δ (eq. 13) is *desired minus actual*; eq. 14 written literally
+   (``− K_p δ``) would push the object away from its target. We use
+   ``F_imp = I_od V̇_cmd − K_v (V_pc − V_cmd) + K_p δ``, the restoring sign
+   (``test_target_impedance_second_order_response``).
+2. **Frames.** Every twist and wrench is a body quantity (``objimp_jax.se3``); the maps of
+   ``objimp_jax.grasp`` are checked by power conservation and duality
+   (``tests/test_grasp.py``), not by the paper's subscripts.
+3. **Gravity** enters eq. 7/9 in the object's axes, ``R_poᵀ g``.
+4. **Ideal mass** ``m`` of eq. 11 is ``Gains.ideal_mass``, its own parameter; the nominal
+   object mass is used only where the real object's dynamics appear (eq. 8/9, 15).
+5. **Load distribution.** Eq. 15 is solved over the ``d`` transmitted grasp components ``f``
+   (``F = W_S f``, ``F_w = W_h S f``) with ``Q = diag(q_weights)``: ``f = W_S^{Q+} F +
+   N f_int``, ``N = I − W_S^{Q+} W_S``. For rigid grasps with the sensor at the grasp
+   frame this is eq. 15 as printed; in general it keeps every commanded wrist wrench
+   transmittable by its grasp, and ``W_SSH W_h S N f_int = W_S N f_int = 0`` for any ``Q``.
+6. **Internal force measurement.** The measured wrist wrenches are taken to the grasp
+   frames and their transmitted components ``f_meas = Sᵀ W_h⁻¹ F_w`` split the same way:
+   the internal part is ``N f_meas``, in grasp-frame axes (for the bar of experiment 1,
+   the grasp frames' axes are the bar's, so "along Y" is along the bar). The PI acts on
+   ``N (f_int_d − f_meas)`` with a clamped integral (anti-windup).
+7. **External-force estimate** (eq. 9): ``F_ext = I_O a + Q_O − W_SSH F_w`` with ``a`` the
+   commanded acceleration (``fext_mode="commanded"``) or last cycle's ideal acceleration
+   (``"ideal"``, kept in the controller state).
+8. **A_Id** (eq. 12, non-rigid grasps only) damps the hands' free motion relative to the
+   object: ``A_Id = −null_damping · (W_hᵀ V_h − Wᵀ V_o)``; ``N_S`` removes it wherever the
+   grasp constrains the motion.
+9. The command twist and acceleration are compared with the actual twist component by
+   component, as in eq. 14 (the paper's small-error form).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from objimp_jax import arm as arm_model
+from objimp_jax import objects, se3
+from objimp_jax._pytree import pytree_dataclass
+from objimp_jax.grasp import (
+    GraspSet,
+    grasp_matrix,
+    hand_map,
+    hand_map_inv,
+    null_projector,
+    weighted_pinv,
+)
+from objimp_jax.objects import ObjectParams
+from objimp_jax.params import FEXT_COMMANDED, Gains
+
+
+@pytree_dataclass
+class Command:
+    """What the object should do, at one instant.
+
+    Attributes:
+      R_d: (3, 3) desired orientation of frame C (= the object's) in the world.
+      p_d: (3,) desired position of the point C in the world, m.
+      V_d: (6,) desired body twist of C.
+      A_d: (6,) its time derivative (``V̇_cmd``).
+      F_d: (6,) desired wrench of the environment on the object, world axes, about C.
+      f_int_d: (d,) desired internal grasp components (only their null-space part acts).
+      r_obj_contact: (3,) the target point C in the object frame (may change on-line).
+    """
+
+    R_d: Array
+    p_d: Array
+    V_d: Array
+    A_d: Array
+    F_d: Array
+    f_int_d: Array
+    r_obj_contact: Array
+
+
+@pytree_dataclass
+class Measurement:
+    """What the object module reads, at one instant.
+
+    Attributes:
+      R_world_obj: (3, 3) object orientation.
+      p_world_obj: (3,) object centre of mass, m.
+      V_obj: (6,) body twist of the object at its centre of mass.
+      R_world_wrist: (k, 3, 3) wrist (sensor) frame orientations.
+      p_world_wrist: (k, 3) wrist frame positions.
+      V_wrist: (k, 6) body twists of the wrist frames.
+      F_wrist: (k, 6) measured wrench of each hand on the object, wrist axes, about the
+        wrist origin.
+    """
+
+    R_world_obj: Array
+    p_world_obj: Array
+    V_obj: Array
+    R_world_wrist: Array
+    p_world_wrist: Array
+    V_wrist: Array
+    F_wrist: Array
+
+
+@pytree_dataclass
+class ObjectState:
+    """The object module's memory between cycles.
+
+    Attributes:
+      int_integral: (d,) integral of the internal-force error (clamped).
+      acc_prev: (6,) last cycle's ideal acceleration ``V̇_pc`` (for ``fext_mode="ideal"``).
+    """
+
+    int_integral: Array
+    acc_prev: Array
+
+
+@pytree_dataclass
+class ObjectOutput:
+    """Everything the object module computes in one cycle.
+
+    Attributes:
+      Vdot_wrist_d: (k, 6) desired body accelerations of the wrists (eq. 12).
+      F_wrist_d: (k, 6) desired wrench of each hand on the object, wrist axes (eq. 15).
+      Vdot_c_d: (6,) the ideal object's acceleration at C (eq. 11 solved).
+      F_imp: (6,) impedance wrench (eq. 14), body axes at C.
+      delta: (6,) pose error (eq. 13), body axes at C.
+      F_ext_hat: (6,) estimated environment wrench on the object, body axes at O (eq. 9).
+      F_net_d: (6,) net wrench the hands should apply, body axes at O.
+      f_meas: (d,) measured transmitted grasp components.
+      f_int_meas: (d,) their internal (null-space) part.
+    """
+
+    Vdot_wrist_d: Array
+    F_wrist_d: Array
+    Vdot_c_d: Array
+    F_imp: Array
+    delta: Array
+    F_ext_hat: Array
+    F_net_d: Array
+    f_meas: Array
+    f_int_meas: Array
+
+
+def init_object_state(grasps: GraspSet, dtype=jnp.float32) -> ObjectState:
+    """Zero integral and zero previous acceleration."""
+    return ObjectState(int_integral=jnp.zeros(grasps.d, dtype), acc_prev=jnp.zeros(6, dtype))
+
+
+def ideal_inertia_matrix(g: Gains) -> Array:
+    """``I_od = diag(m I_3, I_d)`` (6, 6) of the target impedance, eq. 11."""
+    return objects.inertia_at_com(g.ideal_mass, g.ideal_inertia)
+
+
+def ideal_bias(g: Gains, V_pc: Array) -> Array:
+    """``Q_od = [ω × m v; ω × I_d ω]`` (6,), eq. 11."""
+    v, w = V_pc[:3], V_pc[3:]
+    return jnp.concatenate([jnp.cross(w, g.ideal_mass * v), jnp.cross(w, g.ideal_inertia @ w)])
+
+
+def impedance_force(g: Gains, V_pc: Array, delta: Array, cmd: Command) -> Array:
+    """``F_imp = I_od V̇_cmd − K_v (V_pc − V_cmd) + K_p δ`` (6,), eq. 14 with the restoring sign."""
+    return ideal_inertia_matrix(g) @ cmd.A_d - g.kv * (V_pc - cmd.V_d) + g.kp * delta
+
+
+def ideal_acceleration(g: Gains, V_pc: Array, E_ext: Array, F_imp: Array) -> Array:
+    """Eq. 11 solved: ``V̇_pc = I_od⁻¹ (E_ext + F_imp − Q_od)`` (6,)."""
+    return jnp.linalg.solve(ideal_inertia_matrix(g), E_ext + F_imp - ideal_bias(g, V_pc))
+
+
+def grasp_wrist_poses(grasps: GraspSet, meas: Measurement) -> tuple[Array, Array]:
+    """``g_{c_i w_i}`` from measured poses: (k, 3, 3) and (k, 3)."""
+
+    def one(R_oc, p_oc, R_pw, p_pw):
+        R_po, p_po = meas.R_world_obj, meas.p_world_obj
+        R_pc, p_pc = se3.compose(R_po, p_po, R_oc, p_oc)
+        R_cp, p_cp = se3.inverse(R_pc, p_pc)
+        return se3.compose(R_cp, p_cp, R_pw, p_pw)
+
+    return jax.vmap(one)(grasps.R_obj_grasp, grasps.p_obj_grasp, meas.R_world_wrist, meas.p_world_wrist)
+
+
+def object_module(
+    g: Gains,
+    obj: ObjectParams,
+    grasps: GraspSet,
+    state: ObjectState,
+    meas: Measurement,
+    cmd: Command,
+    dt: Array | float,
+    g_world: Array,
+) -> tuple[ObjectOutput, ObjectState]:
+    """One cycle of the object module, eq. 11–15.
+
+    Args:
+      g: gains.
+      obj: the controller's nominal object (mass, inertia about O).
+      grasps: grasp set (grasp frames fixed on the object, nominal).
+      state: the module's memory.
+      meas: measurements.
+      cmd: command at this instant.
+      dt: the module's period, s (integrates the internal-force PI).
+      g_world: (3,) gravity in the world, m/s².
+
+    Returns:
+      The cycle's outputs and the next state.
+    """
+    k, dtype = grasps.k, meas.V_obj.dtype
+    r = cmd.r_obj_contact
+    R_po, p_po = meas.R_world_obj, meas.p_world_obj
+    g_body = objects.gravity_body(R_po, g_world)
+
+    # Frame C: same orientation as the object, at r (eq. 8).
+    V_pc = objects.twist_at_contact(r, meas.V_obj)
+    p_c = p_po + R_po @ r
+    delta = se3.pose_error(R_po, p_c, cmd.R_d, cmd.p_d)  # eq. 13
+    F_imp = impedance_force(g, V_pc, delta, cmd)  # eq. 14
+
+    # Grasp maps at the measured hand poses (eq. 4, 6).
+    R_cw, p_cw = grasp_wrist_poses(grasps, meas)
+    S = jnp.asarray(grasps.S, dtype)
+    W = grasp_matrix(grasps)  # W_S, (6, d)
+    W_full = W @ S.T  # W S Sᵀ = W restricted to transmitted directions, (6, 6k)
+    Wh_inv = hand_map_inv(R_cw, p_cw)
+    f_meas = S.T @ Wh_inv @ meas.F_wrist.reshape(6 * k)  # transmitted components (d,)
+    F_meas_net = W @ f_meas  # = W_SSH F_w, net wrench of the hands at O
+
+    # External-force estimate, eq. 9: F_ext = I_O a + Q_O − F.
+    I_O = objects.inertia_at_contact(obj, r)
+    Q_O = objects.bias_at_contact(obj, r, V_pc, g_body)
+    a_est = cmd.A_d if g.fext_mode == FEXT_COMMANDED else state.acc_prev
+    F_ext_hat = I_O @ a_est + Q_O - F_meas_net
+
+    # Target impedance (11): E_ext = Ad_{g_oc}ᵀ F_ext − F_d (F_d taken to C's body axes).
+    Ad_oc = objects.offset_adjoint(r)
+    F_d_c = se3.block_diag_rot(R_po).T @ cmd.F_d
+    E_ext = Ad_oc.T @ F_ext_hat - F_d_c
+    Vdot_pc_d = ideal_acceleration(g, V_pc, E_ext, F_imp)
+
+    # Net wrench the hands must apply so the real object does that (eq. 15 braces).
+    F_net_d = Q_O - F_ext_hat + I_O @ Vdot_pc_d
+
+    # Load distribution and internal force (eq. 15, choices 5 and 6).
+    N = null_projector(W, g.q_weights)
+    f_int_d = N @ cmd.f_int_d
+    f_int_meas = N @ f_meas
+    err = f_int_d - f_int_meas
+    integral = jnp.clip(state.int_integral + err * dt, -g.int_limit, g.int_limit)
+    f_int_cmd = f_int_d + g.int_kp * err + g.int_ki * integral
+    f = weighted_pinv(W, g.q_weights) @ F_net_d + N @ f_int_cmd
+    Wh = hand_map(R_cw, p_cw)
+    F_wrist_d = (Wh @ S @ f).reshape(k, 6)
+
+    # Desired hand accelerations (eq. 12).
+    Vdot_po_d = Ad_oc @ Vdot_pc_d
+    V_h = meas.V_wrist.reshape(6 * k)
+    Wh_T_Vh = Wh.T @ V_h  # hands' twists at the grasp frames
+    A_Id = -g.null_damping * (Wh_T_Vh - _object_twist_at_grasps(grasps, meas.V_obj))
+    N_S = jnp.eye(6 * k, dtype=dtype) - S @ S.T
+    Whdot_T_Vh = _hand_map_rate_times_twist(grasps, R_cw, p_cw, meas)
+    rhs = S @ (S.T @ (W_full.T @ Vdot_po_d)) + N_S @ A_Id - Whdot_T_Vh
+    Vdot_wrist_d = (Wh_inv.T @ rhs).reshape(k, 6)  # W_h⁻ᵀ [...]
+
+    out = ObjectOutput(
+        Vdot_wrist_d=Vdot_wrist_d,
+        F_wrist_d=F_wrist_d,
+        Vdot_c_d=Vdot_pc_d,
+        F_imp=F_imp,
+        delta=delta,
+        F_ext_hat=F_ext_hat,
+        F_net_d=F_net_d,
+        f_meas=f_meas,
+        f_int_meas=f_int_meas,
+    )
+    return out, ObjectState(int_integral=integral, acc_prev=Vdot_pc_d)
+
+
+def _object_twist_at_grasps(grasps: GraspSet, V_obj: Array) -> Array:
+    """``Wᵀ V_o`` (6k,): the object's body twist seen at every grasp frame."""
+    ads = jax.vmap(se3.adjoint_inv)(grasps.R_obj_grasp, grasps.p_obj_grasp)
+    return jnp.einsum("kij,j->ki", ads, V_obj).reshape(-1)
+
+
+def _hand_map_rate_times_twist(grasps: GraspSet, R_cw: Array, p_cw: Array, meas: Measurement) -> Array:
+    """``Ẇ_hᵀ V_h`` (6k,): ``d/dt(Ad_{g_cw}) V_w = Ad_{g_cw} ad_{V_rel} V_w``.
+
+    ``V_rel = V_w − Ad_{g_wc} V_c`` is the body twist of ``g_cw`` (wrist relative to grasp
+    frame); it vanishes for a rigid grasp, and so does this term.
+    """
+    V_c = _object_twist_at_grasps(grasps, meas.V_obj).reshape(-1, 6)
+
+    def one(R, p, V_w, V_ci):
+        V_rel = V_w - se3.adjoint_inv(R, p) @ V_ci
+        return se3.adjoint(R, p) @ (se3.ad(V_rel) @ V_w)
+
+    return jax.vmap(one)(R_cw, p_cw, meas.V_wrist, V_c).reshape(-1)
+
+
+@pytree_dataclass
+class ArmOutput:
+    """One arm module cycle.
+
+    Attributes:
+      tau: (6,) joint torques, N·m (clipped to the arm's limits).
+      qdd_d: (6,) the joint accelerations asked for.
+      sigma_min: () smallest singular value of the wrist Jacobian.
+      near_singular: () bool, ``sigma_min < sigma_threshold``.
+      saturated: () bool, some torque hit its limit.
+    """
+
+    tau: Array
+    qdd_d: Array
+    sigma_min: Array
+    near_singular: Array
+    saturated: Array
+
+
+def damped_pinv(J: Array, sigma_min: Array, g: Gains) -> Array:
+    """Damped least-squares inverse ``Jᵀ (J Jᵀ + λ² I)⁻¹`` (6, 6) with a damping ramp.
+
+    ``λ² = λ_max² (1 − (σ/σ_0)²)`` below ``σ_0 = sigma_threshold`` and 0 above
+    (Nakamura and Hanafusa), so away from singularities the inverse is exact.
+    """
+    ratio = sigma_min / g.sigma_threshold
+    lam2 = jnp.where(ratio < 1.0, g.dls_lambda**2 * (1.0 - ratio**2), 0.0)
+    return J.T @ jnp.linalg.inv(J @ J.T + lam2 * jnp.eye(J.shape[0], dtype=J.dtype))
+
+
+def arm_module(
+    g: Gains,
+    arm: arm_model.ArmParams,
+    q: Array,
+    qd: Array,
+    Vdot_wrist_d: Array,
+    F_wrist_d: Array,
+    friction_eps: float = 1e-2,
+) -> ArmOutput:
+    """Eq. 16 in joint space for one arm: ``τ = M q̈_d + h + Jᵀ F_wd + τ_friction``.
+
+    ``q̈_d = J^{DLS} (V̇_wd − J̇ q̇)`` realises the desired wrist acceleration; ``Jᵀ F_wd``
+    makes the hand push on the object with the desired wrench (the object pushes back
+    with ``−F_wd``); the nominal friction is compensated.
+
+    Args:
+      g: gains (DLS settings).
+      arm: the controller's nominal model of this arm (wrist = its tool frame).
+      q, qd: (6,) joint positions and velocities.
+      Vdot_wrist_d: (6,) desired body acceleration of the wrist frame.
+      F_wrist_d: (6,) desired wrench of the hand on the object, wrist axes.
+      friction_eps: rad/s, smoothing width of the Coulomb friction compensation.
+    """
+    J = arm_model.body_jacobian(arm, q)
+    s_min = arm_model.min_singular_value(J)
+    qdd_d = damped_pinv(J, s_min, g) @ (Vdot_wrist_d - arm_model.jdot_qdot(arm, q, qd))
+    tau = (
+        arm_model.mass_matrix(arm, q) @ qdd_d
+        + arm_model.bias(arm, q, qd)
+        + J.T @ F_wrist_d
+        + arm_model.friction(arm, qd, friction_eps)
+    )
+    tau_c = jnp.clip(tau, -arm.tau_max, arm.tau_max)
+    return ArmOutput(
+        tau=tau_c,
+        qdd_d=qdd_d,
+        sigma_min=s_min,
+        near_singular=s_min < g.sigma_threshold,
+        saturated=jnp.any(jnp.abs(tau) > arm.tau_max),
+    )

@@ -1,0 +1,188 @@
+"""Gains and law parameters as one validated pytree.
+
+``Gains`` holds every tunable number of the coordination law. Its leaves are arrays, so
+``Gains`` can be traced, vmapped over worlds and differentiated; validation happens once,
+at the boundary, in :func:`make_gains` (and :func:`validate_gains` for gains built
+elsewhere), with a one-line :class:`~objimp_jax.errors.ObjimpError` naming the field.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from objimp_jax._pytree import pytree_dataclass, static_field
+from objimp_jax.errors import ObjimpError
+from objimp_jax.grasp import GraspSet
+
+# How the external wrench is estimated from eq. 9 (digest §4): with the commanded
+# acceleration V̇_cmd, or with the ideal object's acceleration of the last cycle.
+FEXT_COMMANDED = "commanded"
+FEXT_IDEAL = "ideal"
+FEXT_MODES = (FEXT_COMMANDED, FEXT_IDEAL)
+
+
+@pytree_dataclass
+class Gains:
+    """Gains of the object module (eq. 11–15) and the arm module (eq. 16).
+
+    Attributes:
+      kp: (6,) target stiffness, ``[N/m ×3, N·m/rad ×3]``, diagonal ``K_p`` (eq. 14).
+      kv: (6,) target damping, ``[N·s/m ×3, N·m·s/rad ×3]``, diagonal ``K_v``.
+      ideal_mass: () kg, mass ``m`` of the ideal object in ``I_od`` and ``Q_od`` (eq. 11).
+      ideal_inertia: (3, 3) kg·m², ``I_d`` of the ideal object about ``C``.
+      q_weights: (d,) positive diagonal of ``Q`` over the transmitted grasp components; a
+        larger weight gives that component a smaller share of the load (eq. 15).
+      int_kp: (d,) proportional gain of the internal-force PI (dimensionless), ≥ 0.
+      int_ki: (d,) integral gain of the internal-force PI (1/s), ≥ 0.
+      int_limit: (d,) anti-windup bound on the integral state, N·s (or N·m·s).
+      null_damping: () 1/s, damping of the hands' free motion at non-rigid grasps: the
+        choice of ``A_Id`` in eq. 12 (digest §6.9). Unused for rigid grasps.
+      dls_lambda: () maximal damping of the damped least-squares inverse of ``J`` (eq. 16).
+      sigma_threshold: () below this smallest singular value of ``J`` the damping ramps in
+        and the arm reports ``near_singular``.
+      fext_mode: static, ``"commanded"`` or ``"ideal"``: the acceleration used in the
+        external-force estimate (eq. 9).
+    """
+
+    kp: Array
+    kv: Array
+    ideal_mass: Array
+    ideal_inertia: Array
+    q_weights: Array
+    int_kp: Array
+    int_ki: Array
+    int_limit: Array
+    null_damping: Array
+    dls_lambda: Array
+    sigma_threshold: Array
+    fext_mode: str = static_field(default=FEXT_IDEAL)
+
+
+def _six(name: str, value: Any, dtype: Any) -> Array:
+    """Scalar, (trans, rot) pair or per-axis (6,) -> (6,)."""
+    a = np.asarray(value, dtype=float)
+    if a.ndim == 0:
+        a = np.full(6, float(a))
+    elif a.shape == (2,):
+        a = np.repeat(a, 3)
+    elif a.shape != (6,):
+        raise ObjimpError(
+            f"{name}: expected a number, [translation, rotation] or 6 per-axis values, got shape {a.shape}"
+        )
+    return jnp.asarray(a, dtype)
+
+
+def _per_component(name: str, value: Any, grasps: GraspSet, dtype: Any, per_arm: bool) -> Array:
+    """Scalar, per-arm (k,) [if allowed], per grasp axis (6,) or per component (d,) -> (d,)."""
+    a = np.asarray(value, dtype=float)
+    k, d = grasps.k, grasps.d
+    if a.ndim == 0:
+        return jnp.full(d, float(a), dtype)
+    if a.shape == (d,):
+        return jnp.asarray(a, dtype)
+    if per_arm and a.shape == (k,):
+        return jnp.asarray(np.repeat(a, grasps.dims), dtype)
+    if a.shape == (6,):
+        return jnp.asarray(grasps.per_component(jnp.asarray(a)), dtype)
+    shapes = [
+        "a number",
+        *([f"{k} per-arm values"] if per_arm else []),
+        "6 per-axis values",
+        f"{d} per-component values",
+    ]
+    raise ObjimpError(f"{name}: expected {', '.join(shapes)}, got shape {a.shape}")
+
+
+def make_gains(
+    grasps: GraspSet,
+    *,
+    kp: float | Sequence[float] = (1500.0, 1600.0),
+    kv: float | Sequence[float] = 20.0,
+    ideal_mass: float = 1.0,
+    ideal_inertia: float | Sequence[float] | Sequence[Sequence[float]] = (1.0, 1.0, 1.0),
+    q_weights: float | Sequence[float] = 1.0,
+    int_kp: float | Sequence[float] = 0.2,
+    int_ki: float | Sequence[float] = 0.6,
+    int_limit: float | Sequence[float] = 20.0,
+    null_damping: float = 20.0,
+    dls_lambda: float = 0.05,
+    sigma_threshold: float = 0.02,
+    fext_mode: str = FEXT_IDEAL,
+    dtype: Any = jnp.float32,
+) -> Gains:
+    """Build validated gains for a grasp set; defaults are the paper's experiment 1.
+
+    ``kp``/``kv`` take a number, ``[translation, rotation]`` or 6 per-axis values;
+    ``q_weights`` a number, one per arm, 6 per grasp axis or ``d`` per component;
+    ``int_kp``/``int_ki``/``int_limit`` a number, 6 per grasp axis or ``d`` per component;
+    ``ideal_inertia`` 3 principal moments or a 3×3 matrix.
+
+    Raises:
+      ObjimpError: a non-positive stiffness, damping, weight, mass or inertia, a negative
+        PI gain, a wrong shape or a NaN, naming the field.
+    """
+    if fext_mode not in FEXT_MODES:
+        raise ObjimpError(f"fext_mode: expected one of {', '.join(FEXT_MODES)}, got {fext_mode!r}")
+    I_d = np.asarray(ideal_inertia, dtype=float)
+    if I_d.shape == (3,):
+        I_d = np.diag(I_d)
+    elif I_d.shape != (3, 3):
+        raise ObjimpError(f"ideal_inertia: expected 3 moments or a 3x3 matrix, got shape {I_d.shape}")
+    g = Gains(
+        kp=_six("kp", kp, dtype),
+        kv=_six("kv", kv, dtype),
+        ideal_mass=jnp.asarray(ideal_mass, dtype),
+        ideal_inertia=jnp.asarray(I_d, dtype),
+        q_weights=_per_component("q_weights", q_weights, grasps, dtype, per_arm=True),
+        int_kp=_per_component("int_kp", int_kp, grasps, dtype, per_arm=False),
+        int_ki=_per_component("int_ki", int_ki, grasps, dtype, per_arm=False),
+        int_limit=_per_component("int_limit", int_limit, grasps, dtype, per_arm=False),
+        null_damping=jnp.asarray(null_damping, dtype),
+        dls_lambda=jnp.asarray(dls_lambda, dtype),
+        sigma_threshold=jnp.asarray(sigma_threshold, dtype),
+        fext_mode=fext_mode,
+    )
+    validate_gains(g, grasps)
+    return g
+
+
+# field -> (shape given d, rule); rule is "positive" (> 0) or "nonneg" (≥ 0).
+def _rules(d: int) -> dict[str, tuple[tuple[int, ...], str]]:
+    return {
+        "kp": ((6,), "positive"),
+        "kv": ((6,), "positive"),
+        "ideal_mass": ((), "positive"),
+        "ideal_inertia": ((3, 3), "spd"),
+        "q_weights": ((d,), "positive"),
+        "int_kp": ((d,), "nonneg"),
+        "int_ki": ((d,), "nonneg"),
+        "int_limit": ((d,), "positive"),
+        "null_damping": ((), "nonneg"),
+        "dls_lambda": ((), "nonneg"),
+        "sigma_threshold": ((), "positive"),
+    }
+
+
+def validate_gains(g: Gains, grasps: GraspSet) -> None:
+    """Check concrete gains against a grasp set; raise ``ObjimpError`` naming the field."""
+    for name, (shape, rule) in _rules(grasps.d).items():
+        a = np.asarray(getattr(g, name), dtype=float)
+        if a.shape != shape:
+            raise ObjimpError(f"{name}: expected shape {shape}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ObjimpError(f"{name}: contains NaN or infinity")
+        if rule == "positive" and not np.all(a > 0):
+            raise ObjimpError(f"{name}: must be positive, got {a.ravel().tolist()}")
+        if rule == "nonneg" and not np.all(a >= 0):
+            raise ObjimpError(f"{name}: must not be negative, got {a.ravel().tolist()}")
+        if rule == "spd" and (
+            np.abs(a - a.T).max() > 1e-9 * max(1.0, np.abs(a).max()) or np.linalg.eigvalsh(a).min() <= 0
+        ):
+            raise ObjimpError(f"{name}: must be symmetric positive definite")
+    if g.fext_mode not in FEXT_MODES:
+        raise ObjimpError(f"fext_mode: expected one of {', '.join(FEXT_MODES)}, got {g.fext_mode!r}")
