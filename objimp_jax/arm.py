@@ -259,8 +259,8 @@ def _tool_in_base(
 def _base_to_world(params: ArmParams, R: jax.Array, p: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Map poses (..., 3, 3), (..., 3) in the base frame to the world frame."""
     R_wb = params.T_world_base[:3, :3]
-    p_wb = params.T_world_base[:3, 3]
-    return R_wb @ R, p_wb + p @ R_wb.T
+    p_wb = params.T_world_base[:3, 3].reshape((1,) * (p.ndim - 1) + (3,))
+    return jnp.einsum("ab,...bc->...ac", R_wb, R), p_wb + p @ R_wb.T
 
 
 def link_poses(params: ArmParams, q: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -310,7 +310,7 @@ def body_jacobian(params: ArmParams, q: jax.Array) -> jax.Array:
     R_bt, p_bt = _tool_in_base(params, R[-1], p[-1])
     # Joint j turns about z_{j-1} through the origin of frame j-1 (base-frame vectors).
     z_base = R[:N_JOINTS, :, 2]
-    v_base = jnp.cross(z_base, p_bt - p[:N_JOINTS])
+    v_base = jnp.cross(z_base, p_bt[None, :] - p[:N_JOINTS])
     J_v = (v_base @ R_bt).T  # R_btᵀ v for every column
     J_w = (z_base @ R_bt).T
     return jnp.concatenate([J_v, J_w], axis=0)
@@ -357,6 +357,29 @@ def jdot_qdot(params: ArmParams, q: jax.Array, qd: jax.Array) -> jax.Array:
 # Dynamics
 
 
+def _link_inertias_base(
+    params: ArmParams, q: jax.Array
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """Joint axes and link inertial data, all in the base frame.
+
+    Returns:
+        ``z`` (6, 3): unit axis of joint j (z of frame j-1), ``o`` (7, 3): origins of DH
+        frames 0..6, ``c`` (6, 3): centre of mass of link j, ``I_c`` (6, 3, 3): inertia of
+        link j about its centre of mass, in base axes.
+    """
+    R, o = _frames_base(params, q)
+    R_link = R[1:]
+    z = R[:N_JOINTS, :, 2]
+    c = o[1:] + jnp.einsum("jab,jb->ja", R_link, params.r)
+    I_c = jnp.einsum("jab,jbc,jdc->jad", R_link, params.I, R_link)
+    return z, o, c, I_c
+
+
+def _reverse_cumsum(x: jax.Array) -> jax.Array:
+    """Sum over links j..6 for every j (axis 0)."""
+    return jnp.cumsum(x[::-1], axis=0)[::-1]
+
+
 def rnea(
     params: ArmParams,
     q: jax.Array,
@@ -364,10 +387,14 @@ def rnea(
     qdd: jax.Array,
     g: bool = True,
 ) -> jax.Array:
-    """Inverse dynamics by recursive Newton–Euler (link quantities in DH link frames).
+    """Inverse dynamics by recursive Newton–Euler.
 
     ``τ = M(q) q̈ + C(q, q̇) q̇ + g(q)``, with the rotor armature included as
     ``armature * q̈`` and friction excluded. The tool carries no load.
+
+    The recursion runs in the base frame, where the outward pass (velocities and
+    accelerations) and the inward pass (forces and moments) become cumulative sums over
+    links, so it is a handful of vectorised operations rather than a chain of small ones.
 
     Args:
         params: the arm.
@@ -380,55 +407,34 @@ def rnea(
         (6,) joint torques (N m).
     """
     q, qd, qdd = _as(params, q), _as(params, qd), _as(params, qdd)
-    R_rel, p_rel = _dh_transforms(params, q)
-    dt = params.dtype
-    z0 = jnp.array([0.0, 0.0, 1.0], dtype=dt)
+    z, o, c, I_c = _link_inertias_base(params, q)
+    zero3 = jnp.zeros((1, 3), dtype=params.dtype)
 
-    w = jnp.zeros(3, dtype=dt)  # angular velocity of link j-1, in frame j-1
-    dw = jnp.zeros(3, dtype=dt)  # angular acceleration
-    if g:
-        # A base accelerating upwards at -g is equivalent to gravity.
-        g_base = params.T_world_base[:3, :3].T @ params.g_world
-        acc = -g_base
-    else:
-        acc = jnp.zeros(3, dtype=dt)  # linear acceleration of origin j-1
+    # Outward: link j turns at ω_j = Σ_{i≤j} z_i q̇_i; the axis z_j is fixed in link j-1.
+    z_qd = z * qd[:, None]
+    w = jnp.cumsum(z_qd, axis=0)
+    w_parent = jnp.concatenate([zero3, w[:-1]], axis=0)
+    dw = jnp.cumsum(z * qdd[:, None] + jnp.cross(w_parent, z_qd), axis=0)
+    # Origin o_{j-1} lies on joint j's axis, so links j-1 and j share its acceleration.
+    link = o[1:] - o[:-1]
+    a0 = -(params.T_world_base[:3, :3].T @ params.g_world) if g else zero3[0]
+    a_o = a0[None, :] + jnp.cumsum(jnp.cross(dw, link) + jnp.cross(w, jnp.cross(w, link)), axis=0)
+    rc = c - o[1:]
+    a_c = a_o + jnp.cross(dw, rc) + jnp.cross(w, jnp.cross(w, rc))
 
-    forces, moments, p_star = [], [], []
-    for j in range(N_JOINTS):
-        Rt = R_rel[j].T  # frame j-1 -> frame j
-        ps = Rt @ p_rel[j]  # o_{j-1} -> o_j, in frame j
-        w_prev = w
-        w = Rt @ (w_prev + z0 * qd[j])
-        dw = Rt @ (dw + z0 * qdd[j] + jnp.cross(w_prev, z0 * qd[j]))
-        acc = Rt @ acc + jnp.cross(dw, ps) + jnp.cross(w, jnp.cross(w, ps))
-        rc = params.r[j]
-        acc_c = acc + jnp.cross(dw, rc) + jnp.cross(w, jnp.cross(w, rc))
-        Ij = params.I[j]
-        forces.append(params.m[j] * acc_c)
-        moments.append(Ij @ dw + jnp.cross(w, Ij @ w))
-        p_star.append(ps)
-
-    # Backward pass: f, n = force and moment (about o_{j-1}) that link j-1 exerts on link j.
-    f = jnp.zeros(3, dtype=dt)
-    n = jnp.zeros(3, dtype=dt)
-    tau = []
-    for j in reversed(range(N_JOINTS)):
-        if j + 1 < N_JOINTS:
-            f_next = R_rel[j + 1] @ f  # into frame j
-            n_next = R_rel[j + 1] @ n
-        else:
-            f_next, n_next = f, n
-        ps = p_star[j]
-        f = forces[j] + f_next
-        n = moments[j] + jnp.cross(ps + params.r[j], forces[j]) + n_next + jnp.cross(ps, f_next)
-        axis = R_rel[j][2]  # z_{j-1} expressed in frame j (third row of R_{j-1,j})
-        tau.append(n @ axis)
-    tau = jnp.stack(tau[::-1])
-    return tau + params.armature * qdd
+    # Inward: link j-1 exerts on link j the sum of all outboard inertial wrenches.
+    F = params.m[:, None] * a_c
+    N = jnp.einsum("jab,jb->ja", I_c, dw) + jnp.cross(w, jnp.einsum("jab,jb->ja", I_c, w))
+    f = _reverse_cumsum(F)
+    n = _reverse_cumsum(N + jnp.cross(c, F)) - jnp.cross(o[:-1], f)  # about o_{j-1}
+    return jnp.sum(z * n, axis=-1) + params.armature * qdd
 
 
 def mass_matrix(params: ArmParams, q: jax.Array) -> jax.Array:
     """Joint-space inertia ``M(q)``, armature included.
+
+    ``M = Σ_j m_j J_{v,j}ᵀ J_{v,j} + J_{ω,j}ᵀ I_j J_{ω,j} + diag(armature)``, with
+    ``J_{v,j}``, ``J_{ω,j}`` the base-frame Jacobians of link j's centre of mass.
 
     Args:
         params: the arm.
@@ -437,11 +443,17 @@ def mass_matrix(params: ArmParams, q: jax.Array) -> jax.Array:
     Returns:
         (6, 6) symmetric positive definite matrix (kg m²).
     """
-    eye = jnp.eye(N_JOINTS, dtype=params.dtype)
-    zero = jnp.zeros(N_JOINTS, dtype=params.dtype)
-    columns = jax.vmap(lambda e: rnea(params, q, zero, e, g=False))(eye)
-    M = columns.T
-    return 0.5 * (M + M.T)
+    z, o, c, I_c = _link_inertias_base(params, q)
+    # outboard[j, i] = 1 where joint i moves link j (i ≤ j).
+    outboard = jnp.tril(jnp.ones((N_JOINTS, N_JOINTS), dtype=params.dtype))
+    z_ji = jnp.broadcast_to(z[None, :, :], (N_JOINTS, N_JOINTS, 3))
+    lever = c[:, None, :] - o[None, :N_JOINTS, :]
+    Jv = jnp.cross(z_ji, lever) * outboard[:, :, None]  # (link, joint, 3)
+    Jw = z_ji * outboard[:, :, None]
+    M = jnp.einsum("j,jia,jka->ik", params.m, Jv, Jv)
+    M = M + jnp.einsum("jia,jab,jkb->ik", Jw, I_c, Jw)
+    M = 0.5 * (M + M.T)
+    return M + jnp.diag(params.armature)
 
 
 def bias(params: ArmParams, q: jax.Array, qd: jax.Array) -> jax.Array:
