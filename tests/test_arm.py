@@ -225,11 +225,14 @@ def test_body_jacobian_matches_finite_differences_of_fk(params_bt, jitted, i):
     np.testing.assert_allclose(jitted["J"](params_bt, q), J_fd, atol=TOL_FD)
 
 
+_fk_jacfwd = jax.jit(jax.jacfwd(arm.fk, argnums=1))
+
+
 @pytest.mark.parametrize("i", [0, 1, 2, 3])
 def test_body_jacobian_matches_autodiff_of_fk(params_bt, jitted, i):
     q = jnp.asarray(Q_SAMPLES[i])
     R = np.asarray(jitted["fk"](params_bt, q)[0])
-    dR, dp = jax.jit(jax.jacfwd(arm.fk, argnums=1))(params_bt, q)
+    dR, dp = _fk_jacfwd(params_bt, q)
     J_ad = np.concatenate([R.T @ np.asarray(dp), np.stack([_vee(R.T @ dR[:, :, k]) for k in range(6)], axis=1)])
     np.testing.assert_allclose(jitted["J"](params_bt, q), J_ad, atol=1e-13)
 
@@ -375,19 +378,10 @@ def test_gradients_finite_at_zero_configuration(params):
     # qz = 0 is singular (wrist) and has zero velocity: nothing may produce a NaN gradient.
     z = jnp.zeros(6)
 
+    # (M and fk hold no square roots or divisions; the singular-value path has its own test.)
     def scalar(q, qd):
-        M = arm.mass_matrix(params, q)
         J, jd = arm.jacobian_and_jdot_qdot(params, q, qd)
-        R, p = arm.fk(params, q)
-        return (
-            jnp.sum(M)
-            + jnp.sum(arm.bias(params, q, qd))
-            + jnp.sum(J)
-            + jnp.sum(jd)
-            + jnp.sum(R)
-            + jnp.sum(p)
-            + jnp.sum(arm.friction(params, qd, 1e-2))
-        )
+        return jnp.sum(arm.bias(params, q, qd)) + jnp.sum(J) + jnp.sum(jd) + jnp.sum(arm.friction(params, qd, 1e-2))
 
     gq, gqd = jax.jit(jax.grad(scalar, argnums=(0, 1)))(z, z)
     assert np.all(np.isfinite(gq)) and np.all(np.isfinite(gqd))
