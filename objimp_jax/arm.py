@@ -247,9 +247,7 @@ def _frames_base(params: ArmParams, q: jax.Array) -> tuple[jax.Array, jax.Array]
     return jnp.stack(Rs), jnp.stack(ps)
 
 
-def _tool_in_base(
-    params: ArmParams, R_base_6: jax.Array, p_base_6: jax.Array
-) -> tuple[jax.Array, jax.Array]:
+def _tool_in_base(params: ArmParams, R_base_6: jax.Array, p_base_6: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Pose of the tool frame in the base frame from the pose of DH frame 6."""
     R_6_tool = params.T_link6_tool[:3, :3]
     p_6_tool = params.T_link6_tool[:3, 3]
@@ -316,9 +314,7 @@ def body_jacobian(params: ArmParams, q: jax.Array) -> jax.Array:
     return jnp.concatenate([J_v, J_w], axis=0)
 
 
-def jacobian_and_jdot_qdot(
-    params: ArmParams, q: jax.Array, qd: jax.Array
-) -> tuple[jax.Array, jax.Array]:
+def jacobian_and_jdot_qdot(params: ArmParams, q: jax.Array, qd: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Body Jacobian and the velocity-product term ``J̇ q̇`` in one pass.
 
     ``V̇_tool_body = J q̈ + J̇ q̇``: the time derivative of the components of the tool's body
@@ -357,9 +353,7 @@ def jdot_qdot(params: ArmParams, q: jax.Array, qd: jax.Array) -> jax.Array:
 # Dynamics
 
 
-def _link_inertias_base(
-    params: ArmParams, q: jax.Array
-) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+def _link_inertias_base(params: ArmParams, q: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
     """Joint axes and link inertial data, all in the base frame.
 
     Returns:
@@ -531,9 +525,7 @@ def min_singular_value(J: jax.Array, length_scale: float | jax.Array = 1.0) -> j
     Returns:
         () the smallest singular value.
     """
-    scale = jnp.concatenate(
-        [jnp.full(3, 1.0 / length_scale, dtype=J.dtype), jnp.ones(3, dtype=J.dtype)]
-    )
+    scale = jnp.concatenate([jnp.full(3, 1.0 / length_scale, dtype=J.dtype), jnp.ones(3, dtype=J.dtype)])
     s = jnp.linalg.svd(J * scale[:, None], compute_uv=False)
     return s[-1]
 
@@ -551,7 +543,5 @@ def manipulability(J: jax.Array, length_scale: float | jax.Array = 1.0) -> jax.A
     Returns:
         () the manipulability measure.
     """
-    scale = jnp.concatenate(
-        [jnp.full(3, 1.0 / length_scale, dtype=J.dtype), jnp.ones(3, dtype=J.dtype)]
-    )
+    scale = jnp.concatenate([jnp.full(3, 1.0 / length_scale, dtype=J.dtype), jnp.ones(3, dtype=J.dtype)])
     return jnp.abs(jnp.linalg.det(J * scale[:, None]))
