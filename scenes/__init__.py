@@ -16,8 +16,11 @@ _SCENE_DIR = pathlib.Path(__file__).resolve().parent
 
 
 def known_scenes() -> tuple[str, ...]:
-    """Names of the shipped scenes (file stems of ``scenes/*.xml``), sorted."""
-    return tuple(sorted(p.stem for p in _SCENE_DIR.glob("*.xml")))
+    """Names of the shipped scenes (stems of ``scenes/*.xml``), sorted.
+
+    Files whose name starts with ``_`` are fragments included by other scenes, not scenes.
+    """
+    return tuple(sorted(p.stem for p in _SCENE_DIR.glob("*.xml") if not p.stem.startswith("_")))
 
 
 def scene_path(name: str) -> pathlib.Path:

@@ -92,9 +92,7 @@ def test_joint_parameters_match_toolbox(model, puma):
     Tc = np.array([link.Tc for link in puma.links])
     np.testing.assert_allclose(model.dof_armature, Jm * G**2, rtol=1e-12)
     np.testing.assert_allclose(model.dof_damping, B * G**2, rtol=1e-12)
-    np.testing.assert_allclose(
-        model.dof_frictionloss, np.abs(G) * (Tc[:, 0] - Tc[:, 1]) / 2, rtol=1e-12
-    )
+    np.testing.assert_allclose(model.dof_frictionloss, np.abs(G) * (Tc[:, 0] - Tc[:, 1]) / 2, rtol=1e-12)
 
 
 def test_link3_excess_inertia_is_on_a_fixed_tendon(model):
