@@ -4,8 +4,8 @@ Run ``python -m scenes._placement`` (needs the test extra, ``roboticstoolbox-pyt
 searches the base half-distance ``b`` and bar height ``h`` on a grid and prints the margins
 of the chosen placement and the numbers that go into the XML (grasp-site quaternions,
 ``home`` key). ``python -m scenes._placement --wide`` also runs the wider random search in
-which the hand's orientation is free; it is slow (minutes) and finds the hand pointing
-straight down, which is why the grid search fixes that.
+which the hand's orientation is free (seeds 0 and 1; slow, about ten minutes); its best
+has the hand pointing straight down, which is why the grid search fixes that.
 
 Geometry (see ``scenes/README.md``): the left base is at (0, −b, 0) with yaw +90° (its x0
 points along +Y), the right base at (0, +b, 0) with yaw −90°. The bar lies along world Y,
@@ -190,8 +190,9 @@ def main() -> None:
     puma = rtb.models.DH.Puma560()
 
     if args.wide:
-        for score, x, branch, z6 in wide_search(puma):
-            print(f"wide: score {score:.4f} x {np.round(x, 4)} {branch} z6 {np.round(z6, 4)}")
+        for seed in (0, 1):
+            for score, x, branch, z6 in wide_search(puma, seed=seed):
+                print(f"wide (seed {seed}): score {score:.4f} x {np.round(x, 4)} {branch} z6 {np.round(z6, 4)}")
 
     score, b, h, branch = grid_search(puma)
     print(f"grid optimum: b = {b:.3f} m, h = {h:.3f} m, branch {branch}, score {score:.4f}")
