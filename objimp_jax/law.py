@@ -341,7 +341,8 @@ def arm_module(
 
     ``q̈_d = J^{DLS} (V̇_wd − J̇ q̇)`` realises the desired wrist acceleration; ``Jᵀ F_wd``
     makes the hand push on the object with the desired wrench (the object pushes back
-    with ``−F_wd``); the nominal friction is compensated.
+    with ``−F_wd``); the nominal joint friction is compensated at the measured ``q̇``
+    (eq. 16 has no friction term: the paper's arm model is ideal).
 
     Args:
       g: gains (DLS settings).

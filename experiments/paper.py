@@ -1,0 +1,145 @@
+"""The paper's experiments (section 4), as data: scene, gains, task and duration.
+
+* ``fig4``: the bar descends 0.12 m along Z (figure 4).
+* ``fig4-rot``: the bar turns 0.35 rad about the vertical through its centre of mass
+  (experiment 1's "rotation about a fixed point").
+* ``fig5``: the bar moves down onto a scale and presses on it with 10 N (figure 5).
+
+Trajectories (digest §6.7): a quintic (minimum-jerk) blend, starting after 0.3 s of
+holding still and lasting 2.0 s (fig4, fig4-rot; peak speed 0.11 m/s and 0.33 rad/s),
+then 0.7 s of holding. The paper gives neither profile nor duration.
+
+Ideal mass (digest §6.4): ``m_d = 1.0 kg`` as quoted by the paper (the real bar has 0.5 kg).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+
+from objimp_jax import params, se3
+from objimp_jax.commands import PoseProfile
+from objimp_jax.errors import ObjimpError
+from objimp_jax.plant import Scene
+from objimp_jax.rollout import Timing
+from objimp_jax.tasks import ContactTask, FreeMotion
+
+
+@dataclasses.dataclass(frozen=True)
+class Experiment:
+    """One experiment: which scene, which gains, which task, how long.
+
+    Attributes:
+      name: the CLI name.
+      scene: scene name.
+      kind: ``"free"`` (figure 4 bounds) or ``"contact"`` (figure 5 bounds).
+      gains: keyword arguments of :func:`objimp_jax.params.make_gains`.
+      duration: s, simulated time.
+      move: keyword arguments of the task builder (see :func:`build_task`).
+      description: one line for humans.
+    """
+
+    name: str
+    scene: str
+    kind: str
+    gains: dict[str, Any]
+    duration: float
+    move: dict[str, Any]
+    description: str
+
+
+PAPER_EXP1_GAINS = dict(kp=(1500.0, 1600.0), kv=20.0, int_kp=0.2, int_ki=0.6, ideal_mass=1.0, ideal_inertia=(1, 1, 1))
+PAPER_EXP2_GAINS = dict(
+    kp=(1500.0, 2500.0), kv=(18.0, 20.0), int_kp=0.4, int_ki=1.0, ideal_mass=1.0, ideal_inertia=(1, 1, 1)
+)
+
+EXPERIMENTS: dict[str, Experiment] = {
+    e.name: e
+    for e in (
+        Experiment(
+            name="fig4",
+            scene="dual_bar",
+            kind="free",
+            gains=PAPER_EXP1_GAINS,
+            duration=3.0,
+            move=dict(dp=(0.0, 0.0, -0.12), angle=0.0, t0=0.3, T=2.0),
+            description="the bar descends 0.12 m along Z in 2.0 s (quintic)",
+        ),
+        Experiment(
+            name="fig4-rot",
+            scene="dual_bar",
+            kind="free",
+            gains=PAPER_EXP1_GAINS,
+            duration=3.0,
+            move=dict(dp=(0.0, 0.0, 0.0), angle=0.35, t0=0.3, T=2.0),
+            description="the bar turns 0.35 rad about the vertical through its centre in 2.0 s (quintic)",
+        ),
+        Experiment(
+            name="fig5",
+            scene="dual_bar_scale",
+            kind="contact",
+            gains=PAPER_EXP2_GAINS,
+            duration=6.0,
+            move=dict(dp=(0.0, 0.0, -0.15), angle=0.0, t0=0.3, T=3.0, force=10.0, detect_force=2.0, ramp=0.5),
+            description="the bar moves down onto a scale, detects it and presses with 10 N",
+        ),
+    )
+}
+
+
+def get(name: str) -> Experiment:
+    """The experiment called ``name``; an unknown name is a one-line error."""
+    if name not in EXPERIMENTS:
+        raise ObjimpError(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}")
+    return EXPERIMENTS[name]
+
+
+def make_gains(exp: Experiment, scene: Scene, dtype: Any = jnp.float32, **overrides: Any) -> params.Gains:
+    return params.make_gains(scene.grasps, dtype=dtype, **{**exp.gains, **overrides})
+
+
+def build_task(exp: Experiment, scene: Scene, dtype: Any = jnp.float32) -> FreeMotion | ContactTask:
+    """The experiment's task, starting from the scene's home pose of the object."""
+    a = scene.obj_qpos_adr
+    p0 = np.asarray(scene.home_qpos[a : a + 3])
+    R0 = np.asarray(se3.quat_to_rot(jnp.asarray(scene.home_qpos[a + 3 : a + 7])))
+    mv = exp.move
+    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    profile = PoseProfile(
+        R0=f(R0), p0=f(p0), dp=f(mv["dp"]), axis=f([0.0, 0.0, 1.0]), angle=f(mv["angle"]), pivot=f(p0),
+        t0=f(mv["t0"]), duration=f(mv["T"]),
+    )  # fmt: skip
+    f_int = jnp.zeros(scene.grasps.d, dtype)
+    if exp.kind == "free":
+        return FreeMotion(profile=profile, r_obj_contact=jnp.zeros(3, dtype), f_int_d=f_int)
+    bottom = _object_bottom(scene)
+    return ContactTask(
+        profile=profile, r_contact=f([0.0, 0.0, -bottom]), press_dir=f([0.0, 0.0, 1.0]), force=f(mv["force"]),
+        detect_force=f(mv["detect_force"]), detect_after=f(mv["t0"]), ramp=f(mv["ramp"]), f_int_d=f_int,
+    )  # fmt: skip
+
+
+def _object_bottom(scene: Scene) -> float:
+    """Distance from the object's centre to the lowest point of its collision geometry."""
+    import mujoco
+
+    m = scene.model
+    lows = []
+    for g in range(m.ngeom):
+        if m.geom_bodyid[g] != scene.obj_body or (m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0):
+            continue
+        if int(m.geom_type[g]) == int(mujoco.mjtGeom.mjGEOM_BOX):
+            lows.append(float(m.geom_size[g][2]) - float(m.geom_pos[g][2]))
+        elif int(m.geom_type[g]) in (int(mujoco.mjtGeom.mjGEOM_CAPSULE), int(mujoco.mjtGeom.mjGEOM_CYLINDER)):
+            lows.append(float(m.geom_size[g][0]) - float(m.geom_pos[g][2]))
+    if not lows:
+        raise ObjimpError(f"scene {scene.name!r}: the object has no collision geometry to touch the scale with")
+    return max(lows)
+
+
+def timing_for(_: Experiment) -> Timing:
+    """The paper's periods: object module 2.2 ms, arm modules 1.7 ms (at a 0.1 ms step)."""
+    return Timing(object_every=22, arm_every=17)

@@ -1,0 +1,146 @@
+"""Run one of the paper's experiments and write its trajectory, metrics and figure.
+
+Outputs in DIR: ``trajectory.npz``, ``metrics.json`` (every bound with its value, and a
+top-level ``pass``) and ``<name>.png``. They are written into a temporary folder beside
+DIR and moved into place only when complete, so a failed run leaves DIR as it was.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import shutil
+import tempfile
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from experiments import paper
+from objimp_jax import metrics, rollout
+from objimp_jax.errors import ObjimpError
+from objimp_jax.plant import load_scene
+
+ENGINES = ("mjx", "c")
+
+
+def run_experiment(name: str, engine: str = "mjx", dtype: Any = jnp.float64) -> dict[str, Any]:
+    """Simulate one experiment; returns records (numpy), metrics and timings."""
+    if engine not in ENGINES:
+        raise ObjimpError(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
+    exp = paper.get(name)
+    scene = load_scene(exp.scene)
+    timing = paper.timing_for(exp)
+    n_windows = round(exp.duration / (timing.arm_every * scene.dt))
+    gains = paper.make_gains(exp, scene, dtype=dtype)
+    ctrl = rollout.nominal_controller(scene, gains, timing, dtype)
+    task = paper.build_task(exp, scene, dtype)
+    t_start = time.perf_counter()
+    if engine == "mjx":
+        mx, d0 = rollout.mjx_home(scene, dtype)
+        fn = jax.jit(rollout.make_mjx_rollout(scene, timing, n_windows))
+        compiled = fn.lower(mx, d0, ctrl, task).compile()
+        t_compiled = time.perf_counter()
+        out = jax.block_until_ready(compiled(mx, d0, ctrl, task))
+    else:
+        t_compiled = t_start
+        out = rollout.run_c(scene, ctrl, task, timing, n_windows)
+    t_end = time.perf_counter()
+    m = experiment_metrics(exp, out)
+    return {
+        "experiment": exp,
+        "scene": scene,
+        "rollout": out,
+        "metrics": m,
+        "compile_s": t_compiled - t_start,
+        "run_s": t_end - t_compiled,
+    }
+
+
+def experiment_metrics(exp: paper.Experiment, out: rollout.Rollout) -> dict[str, Any]:
+    rec = out.records
+    if exp.kind == "free":
+        m = metrics.free_motion_metrics(rec)
+    else:
+        m = metrics.contact_metrics(rec)
+    m["pass"] = metrics.overall_pass(m, out.diverged)
+    m["diverged"] = out.diverged
+    m["near_singular"] = out.near_singular
+    m["torque_saturated"] = out.saturated
+    return jax.tree_util.tree_map(np.asarray, m)
+
+
+def _jsonable(m: dict[str, Any]) -> dict[str, Any]:
+    out = {}
+    for k, v in m.items():
+        v = np.asarray(v)
+        out[k] = v.tolist() if v.ndim else (bool(v) if v.dtype == bool else float(v))
+    return out
+
+
+BOUNDS = {
+    "free": {
+        "pos_err_max_m": f"< {metrics.POS_ERR_BOUND} m on every axis",
+        "int_force_max_N": f"< {metrics.INT_FORCE_BOUND} N on every axis",
+        "int_moment_max_Nm": f"< {metrics.INT_MOMENT_BOUND} N m on every axis",
+    },
+    "contact": {
+        "contact_force_err_max_N": f"|F - {metrics.FORCE_CMD}| < {metrics.FORCE_TOL} N from "
+        f"{metrics.SETTLE_AFTER_CONTACT} s after first contact",
+        "int_force_max_N": f"< {metrics.INT_FORCE_BOUND} N on every axis, same window",
+        "held_after_contact_s": f">= {metrics.HOLD_AFTER_CONTACT} s",
+    },
+}
+
+
+def write_outputs(result: dict[str, Any], out_dir: pathlib.Path) -> None:
+    """Write trajectory.npz, metrics.json and the figure atomically into ``out_dir``."""
+    exp: paper.Experiment = result["experiment"]
+    rec = jax.tree_util.tree_map(np.asarray, result["rollout"].records)
+    out_dir = pathlib.Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = pathlib.Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        np.savez_compressed(
+            tmp / "trajectory.npz",
+            t=rec.t,
+            obj_pos=rec.obj_pos,
+            obj_pos_cmd=rec.obj_pos_cmd,
+            obj_quat=rec.obj_quat,
+            obj_quat_cmd=rec.obj_quat_cmd,
+            grasp_pos_w=rec.grasp_pos_w,
+            grasp_wrench_w=rec.grasp_wrench_w,
+            env_wrench_w=rec.env_wrench_w,
+            q=rec.q,
+            tau=rec.tau,
+            f_ext_hat_w=rec.f_ext_hat_w,
+            scale=rec.scale,
+            in_contact=rec.in_contact,
+        )
+        m = _jsonable(result["metrics"])
+        doc = {
+            "experiment": exp.name,
+            "description": exp.description,
+            "scene": exp.scene,
+            "pass": m.pop("pass"),
+            "bounds": BOUNDS[exp.kind],
+            "metrics": m,
+            "gains": {k: list(v) if isinstance(v, tuple) else v for k, v in exp.gains.items()},
+            "duration_s": exp.duration,
+            "compile_s": result["compile_s"],
+            "run_s": result["run_s"],
+            "device": str(jax.devices()[0]),
+        }
+        (tmp / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
+        from experiments.plots import plot_experiment
+
+        plot_experiment(exp, rec, result["metrics"], tmp / f"{exp.name}.png")
+        # Every file is complete before any is moved; other files in out_dir are left alone.
+        out_dir.mkdir(exist_ok=True)
+        for f in sorted(tmp.iterdir()):
+            os.replace(f, out_dir / f.name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)

@@ -1,0 +1,100 @@
+"""The ``objimp`` command line.
+
+Every user mistake ends with one line on stderr, ``objimp: error: ...``, and exit code 2;
+nothing is left half-written. The CLI is the one place that ties the library to the
+``experiments`` package (the library itself never imports it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from objimp_jax.errors import ObjimpError
+
+
+def _configure_jax(device: str) -> None:
+    # Set before JAX is imported: the CPU scheduler setting avoids stalls of batched MJX on
+    # small CPUs; float64 makes single-world CPU reproductions match the C engine closely.
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_enable_concurrency_optimized_scheduler" not in flags:
+        os.environ["XLA_FLAGS"] = (flags + " --xla_cpu_enable_concurrency_optimized_scheduler=false").strip()
+    if device == "cpu":
+        os.environ["JAX_PLATFORMS"] = "cpu"
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    if device == "gpu" and jax.default_backend() != "gpu":
+        raise ObjimpError("--device gpu: no GPU is visible to JAX")
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    import pathlib
+
+    import jax.numpy as jnp
+
+    from experiments import paper, reproduce
+
+    names = [args.name] if args.name else list(paper.EXPERIMENTS)
+    for n in names:
+        paper.get(n)  # refuse an unknown name before anything runs
+    if args.engine not in reproduce.ENGINES:
+        raise ObjimpError(f"unknown engine {args.engine!r}; known: {', '.join(reproduce.ENGINES)}")
+    out = pathlib.Path(args.out)
+    dtype = jnp.float64 if args.precision == "float64" else jnp.float32
+    all_pass = True
+    for n in names:
+        t0 = time.perf_counter()
+        result = reproduce.run_experiment(n, engine=args.engine, dtype=dtype)
+        target = out if args.name else out / n
+        reproduce.write_outputs(result, target)
+        m = result["metrics"]
+        all_pass &= bool(m["pass"])
+        summary = ", ".join(
+            f"{k}={_fmt(v)}" for k, v in m.items() if not k.startswith("pass") and k not in ("near_singular",)
+        )
+        print(
+            f"{n}: {'PASS' if bool(m['pass']) else 'FAIL'} ({time.perf_counter() - t0:.1f} s, "
+            f"compile {result['compile_s']:.1f} s) {summary} -> {target}"
+        )
+    return 0 if all_pass else 1
+
+
+def _fmt(v) -> str:
+    import numpy as np
+
+    a = np.asarray(v)
+    if a.dtype == bool:
+        return str(bool(a))
+    if a.ndim == 0:
+        return f"{float(a):.4g}"
+    return "[" + ", ".join(f"{x:.3g}" for x in a.ravel()) + "]"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="objimp", description="Object-impedance coordination of several arms (JAX/MJX).")
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("reproduce", help="reproduce the paper's experiments (fig4, fig4-rot, fig5)")
+    r.add_argument("name", nargs="?", help="one experiment; all three when omitted")
+    r.add_argument("--out", required=True, help="output folder")
+    r.add_argument("--engine", default="mjx", help="mjx (default) or c (the MuJoCo C engine)")
+    r.add_argument("--device", default="cpu", choices=("cpu", "gpu"), help="where JAX runs (default cpu)")
+    r.add_argument("--precision", default="float64", choices=("float32", "float64"))
+    r.set_defaults(func=_cmd_reproduce)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        _configure_jax(args.device)
+        return args.func(args)
+    except ObjimpError as e:
+        print(f"objimp: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

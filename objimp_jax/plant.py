@@ -1,0 +1,275 @@
+"""The simulated plant: a MuJoCo scene turned into static ids, the controller's nominal
+models, and sensing that works on MJX and C-engine data alike.
+
+Scene conventions (see ``scenes/README.md``): each arm ``<prefix>`` has joints
+``<prefix>j1..j6``, motors ``<prefix>m1..m6``, bodies ``<prefix>base`` and ``<prefix>link6``,
+a wrist force/torque site ``<prefix>ft`` with sensors ``<prefix>ft_force`` and
+``<prefix>ft_torque``; the object is the body ``bar`` on the free joint ``bar_free`` with a
+site ``grasp_<name>`` per arm; a weld equality between the object and the arm makes a rigid
+grasp, a connect equality a point contact with friction. An optional scale carries a force
+sensor ``scale_force``.
+
+All ids are resolved here, once, as Python ints and numpy arrays.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from jax import Array
+
+from objimp_jax import arm as arm_model
+from objimp_jax import grasp, se3
+from objimp_jax._pytree import pytree_dataclass
+from objimp_jax.errors import ObjimpError
+from objimp_jax.objects import ObjectParams
+
+OBJECT_BODY = "bar"
+OBJECT_JOINT = "bar_free"
+SCALE_SENSOR = "scale_force"
+
+
+@dataclasses.dataclass(frozen=True)
+class ArmIds:
+    """Static addresses of one arm in the MuJoCo model."""
+
+    prefix: str
+    qpos_adr: np.ndarray  # (6,)
+    dof_adr: np.ndarray  # (6,)
+    actuators: np.ndarray  # (6,)
+    force_adr: int
+    torque_adr: int
+    ft_site: int
+    grasp_site: int
+    grasp_kind: str
+
+
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    """A scene resolved once: ids, nominal models and the home state.
+
+    Attributes:
+      name: scene name.
+      model: the MuJoCo model (C engine).
+      arms: per-arm addresses, in order.
+      obj_qpos_adr, obj_dof_adr: addresses of the object's free joint.
+      obj_body: body id of the object.
+      grasps: the nominal grasp set (grasp frames from the ``grasp_*`` sites).
+      obj_params: nominal object mass and inertia (from the model).
+      arm_params: nominal arm models, stacked over arms (leading axis k), float64.
+      home_qpos, home_qvel: the home keyframe.
+      scale_adr: sensordata address of the scale's force sensor, or -1.
+      g_world: (3,) gravity.
+      dt: physics time step, s.
+    """
+
+    name: str
+    model: mujoco.MjModel
+    arms: tuple[ArmIds, ...]
+    obj_qpos_adr: int
+    obj_dof_adr: int
+    obj_body: int
+    grasps: grasp.GraspSet
+    obj_params: ObjectParams
+    arm_params: arm_model.ArmParams
+    home_qpos: np.ndarray
+    home_qvel: np.ndarray
+    scale_adr: int
+    g_world: np.ndarray
+    dt: float
+
+    @property
+    def k(self) -> int:
+        return len(self.arms)
+
+
+def _id(m: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
+    i = mujoco.mj_name2id(m, kind, name)
+    if i < 0:
+        raise ObjimpError(f"scene lacks {kind.name.lower().removeprefix('mjobj_')} {name!r}")
+    return i
+
+
+def _pose(xpos: np.ndarray, xmat: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = xmat.reshape(3, 3), xpos
+    return T
+
+
+def _arm_prefixes(m: mujoco.MjModel) -> list[str]:
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SITE, i) or "" for i in range(m.nsite)]
+    return [n[:-2] for n in names if n == "ft" or n.endswith("_ft")]
+
+
+def _grasp_kind(m: mujoco.MjModel, obj_body: int, arm_root: int) -> str:
+    """Rigid (weld) or point contact with friction (connect), from the equality joining them."""
+
+    def in_arm(b: int) -> bool:
+        while b > 0:
+            if b == arm_root:
+                return True
+            b = int(m.body_parentid[b])
+        return False
+
+    for e in range(m.neq):
+        a, b = int(m.eq_obj1id[e]), int(m.eq_obj2id[e])
+        if obj_body in (a, b) and in_arm(b if a == obj_body else a):
+            if m.eq_type[e] == mujoco.mjtEq.mjEQ_WELD:
+                return grasp.RIGID
+            if m.eq_type[e] == mujoco.mjtEq.mjEQ_CONNECT:
+                return grasp.POINT
+    raise ObjimpError("scene has an arm with no weld or connect equality to the object")
+
+
+def load_scene(name: str, coulomb_scale: float = 1.0) -> Scene:
+    """Load a shipped scene by name and resolve everything static about it.
+
+    ``coulomb_scale`` scales the arms' Coulomb friction (MuJoCo ``frictionloss``) of the
+    plant, and with it the controller's nominal friction model; 1 keeps the toolbox's
+    values, 0 leaves viscous friction only.
+
+    Raises:
+      ObjimpError: unknown scene, missing names, or a grasp set that cannot control the
+        object (the rank message of :func:`objimp_jax.grasp.make_grasp_set`).
+    """
+    from scenes import scene_path
+
+    if not (np.isfinite(coulomb_scale) and coulomb_scale >= 0):
+        raise ObjimpError(f"coulomb_scale must be a non-negative number, got {coulomb_scale}")
+    m = mujoco.MjModel.from_xml_path(str(scene_path(name)))
+    m.dof_frictionloss[:] *= coulomb_scale
+    return scene_from_model(name, m)
+
+
+def scene_from_model(name: str, m: mujoco.MjModel) -> Scene:
+    """Resolve a scene from a MuJoCo model (see the module docstring for the names)."""
+    obj_body = _id(m, mujoco.mjtObj.mjOBJ_BODY, OBJECT_BODY)
+    obj_jnt = _id(m, mujoco.mjtObj.mjOBJ_JOINT, OBJECT_JOINT)
+    if np.abs(m.body_ipos[obj_body]).max() > 1e-9 or np.abs(m.body_iquat[obj_body] - [1, 0, 0, 0]).max() > 1e-9:
+        raise ObjimpError("the object's body frame must be at its centre of mass, along its principal axes")
+    key = _id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, key)
+    mujoco.mj_forward(m, d)
+    T_w_obj = _pose(d.xpos[obj_body], d.xmat[obj_body])
+
+    arms, params, kinds, R_og, p_og = [], [], [], [], []
+    for prefix in _arm_prefixes(m):
+        jids = [_id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{prefix}j{j}") for j in range(1, 7)]
+        acts = [_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{prefix}m{j}") for j in range(1, 7)]
+        ft = _id(m, mujoco.mjtObj.mjOBJ_SITE, f"{prefix}ft")
+        gname = f"grasp_{prefix.rstrip('_')}" if prefix else "grasp"
+        gsite = _id(m, mujoco.mjtObj.mjOBJ_SITE, gname)
+        if int(m.site_bodyid[gsite]) != obj_body:
+            raise ObjimpError(f"site {gname!r} must be on the object body {OBJECT_BODY!r}")
+        fs = _id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{prefix}ft_force")
+        ts = _id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{prefix}ft_torque")
+        base = _id(m, mujoco.mjtObj.mjOBJ_BODY, f"{prefix}base")
+        link6 = _id(m, mujoco.mjtObj.mjOBJ_BODY, f"{prefix}link6")
+        kind = _grasp_kind(m, obj_body, base)
+        arms.append(
+            ArmIds(
+                prefix=prefix,
+                qpos_adr=np.array([m.jnt_qposadr[j] for j in jids]),
+                dof_adr=np.array([m.jnt_dofadr[j] for j in jids]),
+                actuators=np.array(acts),
+                force_adr=int(m.sensor_adr[fs]),
+                torque_adr=int(m.sensor_adr[ts]),
+                ft_site=ft,
+                grasp_site=gsite,
+                grasp_kind=kind,
+            )
+        )
+        T_w_base = _pose(d.xpos[base], d.xmat[base])
+        T_w_l6 = _pose(d.xpos[link6], d.xmat[link6])
+        T_w_ft = _pose(d.site_xpos[ft], d.site_xmat[ft])
+        nominal = arm_model.puma560(T_world_base=T_w_base, T_link6_tool=np.linalg.inv(T_w_l6) @ T_w_ft)
+        # The controller's friction model is the scene's (MuJoCo's Coulomb friction is
+        # symmetric, its viscous damping is the joint damping).
+        fl = jnp.asarray(m.dof_frictionloss[arms[-1].dof_adr])
+        nominal = nominal.replace(viscous=jnp.asarray(m.dof_damping[arms[-1].dof_adr]), coulomb_pos=fl, coulomb_neg=-fl)
+        params.append(nominal)
+        T_o_g = np.linalg.inv(T_w_obj) @ _pose(d.site_xpos[gsite], d.site_xmat[gsite])
+        kinds.append(kind)
+        R_og.append(T_o_g[:3, :3])
+        p_og.append(T_o_g[:3, 3])
+    if len(arms) < 2:
+        raise ObjimpError(f"scene {name!r} has {len(arms)} arm(s); the coordination law needs at least 2")
+    grasps = grasp.make_grasp_set(kinds, np.stack(R_og), np.stack(p_og))
+    obj = ObjectParams(
+        mass=jnp.asarray(float(m.body_mass[obj_body])), inertia=jnp.asarray(np.diag(m.body_inertia[obj_body]))
+    )
+    scale_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, SCALE_SENSOR)
+    return Scene(
+        name=name,
+        model=m,
+        arms=tuple(arms),
+        obj_qpos_adr=int(m.jnt_qposadr[obj_jnt]),
+        obj_dof_adr=int(m.jnt_dofadr[obj_jnt]),
+        obj_body=obj_body,
+        grasps=grasps,
+        obj_params=obj,
+        arm_params=jax.tree_util.tree_map(lambda *x: jnp.stack(x), *params),
+        home_qpos=d.qpos.copy(),
+        home_qvel=d.qvel.copy(),
+        scale_adr=int(m.sensor_adr[scale_id]) if scale_id >= 0 else -1,
+        g_world=np.asarray(m.opt.gravity, dtype=float).copy(),
+        dt=float(m.opt.timestep),
+    )
+
+
+@pytree_dataclass
+class Sensed:
+    """What the sensors give at one instant (one world).
+
+    Attributes:
+      R_world_obj: (3, 3); p_world_obj: (3,); V_obj: (6,) body twist at the centre of mass.
+      q, qd: (k, 6) joint positions and velocities.
+      F_wrist: (k, 6) wrist force/torque readings: wrench of each hand on the object, in
+        the sensor frame, about its origin.
+      scale: () the scale's reading (force on the scale along its axis), N; 0 if none.
+    """
+
+    R_world_obj: Array
+    p_world_obj: Array
+    V_obj: Array
+    q: Array
+    qd: Array
+    F_wrist: Array
+    scale: Array
+
+
+# The sensor body is a (nearly massless) child of the flange, welded to the object: its
+# force/torque sensors read the wrench the arm passes through it to the object, in the
+# sensor frame (checked in tests/test_scene_dual.py: each reads half the bar's weight).
+SENSOR_SIGN = 1.0
+
+
+def sense(scene: Scene, qpos: Array, qvel: Array, sensordata: Array) -> Sensed:
+    """Read the plant's state and sensors from raw MuJoCo arrays (MJX or C engine)."""
+    a, v = scene.obj_qpos_adr, scene.obj_dof_adr
+    R = se3.quat_to_rot(qpos[a + 3 : a + 7])
+    # Free joint: linear velocity in world axes, angular velocity in body axes.
+    V_obj = jnp.concatenate([R.T @ qvel[v : v + 3], qvel[v + 3 : v + 6]])
+    q = jnp.stack([qpos[arm.qpos_adr] for arm in scene.arms])
+    qd = jnp.stack([qvel[arm.dof_adr] for arm in scene.arms])
+    F = jnp.stack(
+        [
+            SENSOR_SIGN
+            * jnp.concatenate(
+                [sensordata[arm.force_adr : arm.force_adr + 3], sensordata[arm.torque_adr : arm.torque_adr + 3]]
+            )
+            for arm in scene.arms
+        ]
+    )
+    scale = sensordata[scene.scale_adr + 2] if scene.scale_adr >= 0 else jnp.zeros((), qpos.dtype)
+    return Sensed(R_world_obj=R, p_world_obj=qpos[a : a + 3], V_obj=V_obj, q=q, qd=qd, F_wrist=F, scale=scale)
+
+
+def actuator_order(scene: Scene) -> np.ndarray:
+    """(k*6,) actuator ids in arm-major order, to scatter torques into ``ctrl``."""
+    return np.concatenate([arm.actuators for arm in scene.arms])

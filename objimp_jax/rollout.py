@@ -1,0 +1,392 @@
+"""The closed loop: controller ticks at their own periods around the physics, on MJX
+(batched, ``lax.scan`` over time, ``vmap`` over worlds) and on the MuJoCo C engine (one
+world, the reference).
+
+Timing. The physics steps at ``scene.dt``; the object module runs every
+``object_every`` steps and the arm modules every ``arm_every`` steps (defaults 22 and 17:
+the paper's 2.2 ms and 1.7 ms at a 0.1 ms step), each holding its output between ticks
+(zero-order hold). A tick reads the sensors as they are at that step; MuJoCo's sensors
+are computed at the start of a step, so a reading lags the state by one physics step,
+like a real sampled sensor. When both modules tick at the same step the object module
+runs first.
+
+The MJX loop scans over *arm windows* of ``arm_every`` steps. Since the object period is
+longer than the arm period, at most one object tick falls in a window: its measurement is
+captured at its step and the object module runs on it at the start of the next window,
+before the arm module reads its output there — the same order of events as the C loop,
+which runs tick by tick.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from jax import Array
+
+from objimp_jax import arm as arm_model
+from objimp_jax import law, se3
+from objimp_jax._pytree import pytree_dataclass
+from objimp_jax.grasp import GraspSet
+from objimp_jax.objects import ObjectParams
+from objimp_jax.params import Gains
+from objimp_jax.plant import Scene, Sensed, actuator_order, sense
+from objimp_jax.tasks import TaskObservation, com_command
+
+try:  # MJX ships as its own package (mujoco-mjx), installed under ``mujoco.mjx``.
+    from mujoco import mjx
+except ImportError:  # pragma: no cover - a broken install
+    mjx = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Timing:
+    """Module periods in physics steps. ``single_rate(n)`` runs both every ``n`` steps."""
+
+    object_every: int = 22
+    arm_every: int = 17
+
+    def __post_init__(self):
+        if self.object_every < self.arm_every:
+            raise ValueError("the object period must not be shorter than the arm period")
+
+    @staticmethod
+    def single_rate(n: int) -> Timing:
+        return Timing(object_every=n, arm_every=n)
+
+    def object_capture_offsets(self, n_windows: int) -> np.ndarray:
+        """(n_windows,) the step within each arm window where an object tick falls, or -1."""
+        out = np.full(n_windows, -1)
+        for s in range(0, n_windows * self.arm_every, self.object_every):
+            out[s // self.arm_every] = s % self.arm_every
+        return out
+
+
+@pytree_dataclass
+class Controller:
+    """The controller: gains plus its own nominal models (they may differ from the plant).
+
+    Attributes:
+      gains: the law's gains.
+      obj: nominal object mass and inertia.
+      grasps: nominal grasp set.
+      arms: nominal arm models, stacked over arms (leading axis k).
+      g_world: (3,) gravity as the controller believes it.
+      object_dt: () the object module's period, s (integrates the internal-force PI).
+    """
+
+    gains: Gains
+    obj: ObjectParams
+    grasps: GraspSet
+    arms: arm_model.ArmParams
+    g_world: Array
+    object_dt: Array
+
+
+def nominal_controller(scene: Scene, gains: Gains, timing: Timing, dtype: Any = jnp.float32) -> Controller:
+    """The controller whose models are the scene's nominal ones."""
+    cast = lambda t: jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), t)  # noqa: E731
+    return Controller(
+        gains=cast(gains),
+        obj=cast(scene.obj_params),
+        grasps=cast(scene.grasps),
+        arms=cast(scene.arm_params),
+        g_world=jnp.asarray(scene.g_world, dtype),
+        object_dt=jnp.asarray(timing.object_every * scene.dt, dtype),
+    )
+
+
+@pytree_dataclass
+class ControllerState:
+    """Everything the controller carries between ticks (one world)."""
+
+    obj_state: law.ObjectState
+    obj_out: law.ObjectOutput
+    cmd: law.Command
+    task_state: Any
+    tau: Array
+    near_singular: Array
+    saturated: Array
+
+
+def measurement(ctrl: Controller, s: Sensed) -> law.Measurement:
+    """The object module's measurement: wrist poses and twists from the nominal arm models."""
+    R_w, p_w = jax.vmap(arm_model.fk)(ctrl.arms, s.q)
+    J = jax.vmap(arm_model.body_jacobian)(ctrl.arms, s.q)
+    V_w = jnp.einsum("kij,kj->ki", J, s.qd)
+    return law.Measurement(
+        R_world_obj=s.R_world_obj,
+        p_world_obj=s.p_world_obj,
+        V_obj=s.V_obj,
+        R_world_wrist=R_w,
+        p_world_wrist=p_w,
+        V_wrist=V_w,
+        F_wrist=s.F_wrist,
+    )
+
+
+def _f_ext_world(s: Sensed, out: law.ObjectOutput) -> Array:
+    return se3.block_diag_rot(s.R_world_obj) @ out.F_ext_hat
+
+
+def init_controller_state(ctrl: Controller, task: Any) -> ControllerState:
+    k, d = ctrl.grasps.k, ctrl.grasps.d
+    dt = ctrl.g_world.dtype
+    z6, zk = jnp.zeros(6, dt), jnp.zeros((k, 6), dt)
+    out = law.ObjectOutput(
+        Vdot_wrist_d=zk, F_wrist_d=zk, Vdot_c_d=z6, F_imp=z6, delta=z6, F_ext_hat=z6, F_net_d=z6,
+        f_meas=jnp.zeros(d, dt), f_int_meas=jnp.zeros(d, dt),
+    )  # fmt: skip
+    cmd = law.Command(
+        R_d=jnp.eye(3, dtype=dt), p_d=jnp.zeros(3, dt), V_d=z6, A_d=z6, F_d=z6, f_int_d=jnp.zeros(d, dt),
+        r_obj_contact=jnp.zeros(3, dt),
+    )  # fmt: skip
+    return ControllerState(
+        obj_state=law.init_object_state(ctrl.grasps, dt),
+        obj_out=out,
+        cmd=cmd,
+        task_state=task.init_state(),
+        tau=zk,
+        near_singular=jnp.zeros((), bool),
+        saturated=jnp.zeros((), bool),
+    )
+
+
+def prime(ctrl: Controller, task: Any, s0: Sensed) -> ControllerState:
+    """The controller state at t = 0, holding torques included.
+
+    The plant starts at rest at its home pose with the controller already holding it: one
+    object and arm tick on the home reading give the initial torques (the module's memory
+    stays fresh). The loops apply these torques and recompute the sensors before the first
+    real tick, so no reading of an unheld plant enters the run.
+    """
+    cs = init_controller_state(ctrl, task)
+    held = arm_tick(ctrl, object_tick(ctrl, task, cs, s0, jnp.zeros((), ctrl.g_world.dtype)), s0)
+    return cs.replace(obj_out=held.obj_out, tau=held.tau)
+
+
+def object_tick(ctrl: Controller, task: Any, cs: ControllerState, s: Sensed, t: Array) -> ControllerState:
+    """One object-module cycle: the task's command, then eq. 11–15."""
+    obs = TaskObservation(R_world_obj=s.R_world_obj, p_world_obj=s.p_world_obj, F_ext_world=_f_ext_world(s, cs.obj_out))
+    cmd, task_state = task.command(cs.task_state, t, obs)
+    out, obj_state = law.object_module(
+        ctrl.gains, ctrl.obj, ctrl.grasps, cs.obj_state, measurement(ctrl, s), cmd, ctrl.object_dt, ctrl.g_world
+    )
+    return cs.replace(obj_state=obj_state, obj_out=out, cmd=cmd, task_state=task_state)
+
+
+def arm_tick(ctrl: Controller, cs: ControllerState, s: Sensed) -> ControllerState:
+    """One cycle of every arm module (eq. 16), on the object module's held outputs."""
+    out = jax.vmap(law.arm_module, in_axes=(None, 0, 0, 0, 0, 0))(
+        ctrl.gains, ctrl.arms, s.q, s.qd, cs.obj_out.Vdot_wrist_d, cs.obj_out.F_wrist_d
+    )
+    return cs.replace(
+        tau=out.tau,
+        near_singular=cs.near_singular | jnp.any(out.near_singular),
+        saturated=cs.saturated | jnp.any(out.saturated),
+    )
+
+
+@pytree_dataclass
+class Record:
+    """What is recorded at every arm tick (one world; a trajectory stacks these over time).
+
+    All wrenches are *true* ones from the simulator, world axes.
+    """
+
+    t: Array
+    obj_pos: Array
+    obj_quat: Array
+    obj_pos_cmd: Array
+    obj_quat_cmd: Array
+    grasp_pos_w: Array
+    grasp_wrench_w: Array
+    env_wrench_w: Array
+    scale: Array
+    q: Array
+    tau: Array
+    f_ext_hat_w: Array
+    weld_gap: Array
+    in_contact: Array
+
+
+def _site_pose(site_xpos: Array, site_xmat: Array, i: int) -> tuple[Array, Array]:
+    return site_xmat[i].reshape(3, 3), site_xpos[i]
+
+
+def record(scene: Scene, cs: ControllerState, s: Sensed, site_xpos: Array, site_xmat: Array, t: Array) -> Record:
+    """Build one record from the plant's arrays (MJX or C)."""
+    g_pos, g_wr, gaps = [], [], []
+    for i, a in enumerate(scene.arms):
+        R_ft, p_ft = _site_pose(site_xpos, site_xmat, a.ft_site)
+        _, p_g = _site_pose(site_xpos, site_xmat, a.grasp_site)
+        f_w, tau_w = R_ft @ s.F_wrist[i, :3], R_ft @ s.F_wrist[i, 3:]
+        g_pos.append(p_g)
+        g_wr.append(jnp.concatenate([f_w, tau_w + jnp.cross(p_ft - p_g, f_w)]))  # about the grasp point
+        gaps.append(jnp.linalg.norm(p_ft - p_g))
+    grasp_wrench = jnp.stack(g_wr)
+    # The environment's wrench on the object (about its centre): what the scale's load
+    # cell measures, pushing up; zero in scenes without one.
+    env = jnp.zeros(6, s.scale.dtype).at[2].set(s.scale)
+    R_cmd, p_cmd = com_command(cs.cmd)
+    return Record(
+        t=t,
+        obj_pos=s.p_world_obj,
+        obj_quat=se3.rot_to_quat(s.R_world_obj),
+        obj_pos_cmd=p_cmd,
+        obj_quat_cmd=se3.rot_to_quat(R_cmd),
+        grasp_pos_w=jnp.stack(g_pos),
+        grasp_wrench_w=grasp_wrench,
+        env_wrench_w=env,
+        scale=s.scale,
+        q=s.q,
+        tau=cs.tau,
+        f_ext_hat_w=_f_ext_world(s, cs.obj_out),
+        weld_gap=jnp.max(jnp.stack(gaps)),
+        in_contact=jnp.asarray(getattr(cs.task_state, "in_contact", False)),
+    )
+
+
+@pytree_dataclass
+class Rollout:
+    """A closed-loop run: records stacked over time (leading axis T, after any batch axes),
+    and flags over the whole run."""
+
+    records: Record
+    diverged: Array
+    near_singular: Array
+    saturated: Array
+
+
+# A weld that opens by more than this, or a NaN, marks a world as diverged.
+DIVERGED_GAP = 0.01  # m
+
+
+def make_mjx_rollout(scene: Scene, timing: Timing, n_windows: int) -> Callable[..., Rollout]:
+    """A pure function ``(mx, d0, ctrl, task) -> Rollout`` of one world on MJX.
+
+    Wrap it in ``jax.vmap`` for a batch and ``jax.jit`` to compile; ``n_windows`` arm
+    windows of ``timing.arm_every`` steps are simulated.
+    """
+    if mjx is None:
+        raise RuntimeError("mujoco-mjx is not installed")
+    act = jnp.asarray(actuator_order(scene))
+    offsets = jnp.asarray(timing.object_capture_offsets(n_windows))
+    n_inner = timing.arm_every
+    dt = scene.dt
+
+    def sense_d(d):
+        return sense(scene, d.qpos, d.qvel, d.sensordata)
+
+    def run(mx, d0, ctrl: Controller, task: Any) -> Rollout:
+        def window(carry, xs):
+            d, cs, pending, pend_t, has_pending = carry
+            j, off = xs
+            t0 = (j * n_inner).astype(d.qpos.dtype) * dt
+            s_now = sense_d(d)
+            # Object tick: the one captured in the last window, or one falling right now.
+            s_obj = jax.tree_util.tree_map(lambda a, b: jnp.where(has_pending, a, b), pending, s_now)
+            t_obj = jnp.where(has_pending, pend_t, t0)
+            cs_new = object_tick(ctrl, task, cs, s_obj, t_obj)
+            run_obj = has_pending | (off == 0)
+            cs = jax.tree_util.tree_map(lambda a, b: jnp.where(run_obj, a, b), cs_new, cs)
+            cs = arm_tick(ctrl, cs, s_now)
+            rec = record(scene, cs, s_now, d.site_xpos, d.site_xmat, t0)
+            d = d.replace(ctrl=d.ctrl.at[act].set(cs.tau.reshape(-1).astype(d.ctrl.dtype)))
+
+            def inner(c, i):
+                d, pending, pend_t = c
+                capture = (i == off) & (off > 0)
+                s_i = sense_d(d)
+                pending = jax.tree_util.tree_map(lambda a, b: jnp.where(capture, a, b), s_i, pending)
+                pend_t = jnp.where(capture, t0 + i * dt, pend_t)
+                return (mjx.step(mx, d), pending, pend_t), None
+
+            (d, pending, pend_t), _ = jax.lax.scan(inner, (d, pending, pend_t), jnp.arange(n_inner))
+            bad = ~jnp.all(jnp.isfinite(d.qpos)) | (rec.weld_gap > DIVERGED_GAP)
+            return (d, cs, pending, pend_t, off > 0), (rec, bad)
+
+        cs = prime(ctrl, task, sense_d(d0))
+        d0 = mjx.forward(mx, d0.replace(ctrl=d0.ctrl.at[act].set(cs.tau.reshape(-1).astype(d0.ctrl.dtype))))
+        carry = (d0, cs, sense_d(d0), jnp.zeros((), d0.qpos.dtype), jnp.zeros((), bool))
+        (_, cs, _, _, _), (recs, bad) = jax.lax.scan(window, carry, (jnp.arange(n_windows), offsets))
+        return Rollout(records=recs, diverged=jnp.any(bad), near_singular=cs.near_singular, saturated=cs.saturated)
+
+    return run
+
+
+def home_data(scene: Scene) -> mujoco.MjData:
+    """C-engine data at the home keyframe with derived quantities (sensors) computed."""
+    d = mujoco.MjData(scene.model)
+    d.qpos[:], d.qvel[:] = scene.home_qpos, scene.home_qvel
+    mujoco.mj_forward(scene.model, d)
+    return d
+
+
+def run_c(scene: Scene, ctrl: Controller, task: Any, timing: Timing, n_windows: int) -> Rollout:
+    """The same closed loop on the MuJoCo C engine (``mujoco.mj_step``), one world.
+
+    The controller is the same jitted JAX code as in the MJX loop; only the physics differs.
+    """
+    m = scene.model
+    d = home_data(scene)
+    act = actuator_order(scene)
+    sense_j = jax.jit(lambda qp, qv, sd: sense(scene, qp, qv, sd))
+    obj_j = jax.jit(object_tick)
+    arm_j = jax.jit(arm_tick)
+    rec_j = jax.jit(lambda cs, s, sx, sm, t: record(scene, cs, s, sx, sm, t))
+    dtype = ctrl.g_world.dtype
+    cs = jax.jit(prime)(ctrl, task, sense_j(*(jnp.asarray(x, dtype) for x in (d.qpos, d.qvel, d.sensordata))))
+    d.ctrl[act] = np.asarray(cs.tau).reshape(-1)
+    mujoco.mj_forward(m, d)
+    recs, bad = [], False
+    for step in range(n_windows * timing.arm_every):
+        t = jnp.asarray(step * scene.dt, dtype)
+        obj_tick, arm_tick_now = step % timing.object_every == 0, step % timing.arm_every == 0
+        if obj_tick or arm_tick_now:
+            s = sense_j(*(jnp.asarray(x, dtype) for x in (d.qpos, d.qvel, d.sensordata)))
+            if obj_tick:
+                cs = obj_j(ctrl, task, cs, s, t)
+            if arm_tick_now:
+                cs = arm_j(ctrl, cs, s)
+                r = rec_j(cs, s, jnp.asarray(d.site_xpos, dtype), jnp.asarray(d.site_xmat, dtype), t)
+                recs.append(r)
+                bad = bad or (not np.all(np.isfinite(d.qpos))) or float(r.weld_gap) > DIVERGED_GAP
+                d.ctrl[act] = np.asarray(cs.tau).reshape(-1)
+        mujoco.mj_step(m, d)
+    stacked = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *recs)
+    return Rollout(records=stacked, diverged=jnp.asarray(bad), near_singular=cs.near_singular, saturated=cs.saturated)
+
+
+def mjx_home(scene: Scene, dtype: Any = jnp.float32):
+    """``(mx, d0)``: the MJX model and the home state, in ``dtype``."""
+    mx = mjx.put_model(scene.model)
+    d0 = mjx.put_data(scene.model, home_data(scene))
+    cast = lambda t: jax.tree_util.tree_map(  # noqa: E731
+        lambda x: x.astype(dtype) if hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jnp.floating) else x, t
+    )
+    return cast(mx), cast(d0)
+
+
+__all__ = [
+    "Controller",
+    "ControllerState",
+    "Record",
+    "Rollout",
+    "Timing",
+    "arm_tick",
+    "home_data",
+    "init_controller_state",
+    "make_mjx_rollout",
+    "measurement",
+    "mjx_home",
+    "nominal_controller",
+    "object_tick",
+    "record",
+    "run_c",
+]

@@ -1,0 +1,146 @@
+"""Tasks: what the object is commanded to do, as a pure function of time and of what the
+controller has seen (the contact switch of experiment 2 depends on the force estimate).
+
+Every task has ``init_state()`` and ``command(state, t, obs) -> (Command, state)``, where
+``obs`` is a :class:`TaskObservation` of the current cycle.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jax import Array
+
+from objimp_jax import se3
+from objimp_jax._pytree import pytree_dataclass
+from objimp_jax.commands import PoseProfile, pose_twist_accel, quintic
+from objimp_jax.law import Command
+
+
+@pytree_dataclass
+class TaskObservation:
+    """What a task may look at.
+
+    Attributes:
+      R_world_obj: (3, 3) measured object orientation.
+      p_world_obj: (3,) measured object centre of mass, m.
+      F_ext_world: (6,) the controller's last external-wrench estimate (environment on the
+        object), world axes, about the centre of mass.
+    """
+
+    R_world_obj: Array
+    p_world_obj: Array
+    F_ext_world: Array
+
+
+@pytree_dataclass
+class FreeMotion:
+    """Experiment 1: follow a pose profile of C, no external and no internal force.
+
+    Attributes:
+      profile: the commanded pose of C.
+      r_obj_contact: (3,) the point C in the object frame (zero: the centre of mass).
+      f_int_d: (d,) commanded internal grasp components.
+    """
+
+    profile: PoseProfile
+    r_obj_contact: Array
+    f_int_d: Array
+
+    def init_state(self) -> Array:
+        return jnp.zeros((), self.r_obj_contact.dtype)
+
+    def command(self, state: Array, t: Array, obs: TaskObservation) -> tuple[Command, Array]:
+        del obs
+        R, p, V, A = pose_twist_accel(self.profile, t)
+        zero = jnp.zeros(6, V.dtype)
+        return Command(
+            R_d=R, p_d=p, V_d=V, A_d=A, F_d=zero, f_int_d=self.f_int_d, r_obj_contact=self.r_obj_contact
+        ), state
+
+
+@pytree_dataclass
+class ContactState:
+    """Memory of :class:`ContactTask`: whether and when contact was detected, and where."""
+
+    in_contact: Array
+    t_contact: Array
+    p_latch: Array
+    R_latch: Array
+
+
+@pytree_dataclass
+class ContactTask:
+    """Experiment 2: approach along a profile, detect the environment, then press on it.
+
+    Rule (digest §6.8): contact is declared at the first cycle where the estimated external
+    force along ``press_dir`` (the direction in which the environment pushes back, world)
+    exceeds ``detect_force``, once ``t ≥ detect_after`` (the start-up transient of the
+    estimate is not a contact). From then on the target point is C (``r_contact``, on the
+    object's surface), the position command is latched at C's measured position at that
+    instant (the detected environment position), the velocity command is zero and the
+    commanded external force ramps from 0 to ``force`` along ``press_dir`` over ``ramp`` s.
+
+    Attributes:
+      profile: commanded pose of the centre of mass before contact.
+      r_contact: (3,) the point C in the object frame after contact.
+      press_dir: (3,) unit direction of the environment's reaction on the object (world).
+      force: () N, commanded reaction magnitude.
+      detect_force: () N, detection threshold.
+      detect_after: () s, detection is armed from this time on.
+      ramp: () s, force ramp duration.
+      f_int_d: (d,) commanded internal grasp components.
+    """
+
+    profile: PoseProfile
+    r_contact: Array
+    press_dir: Array
+    force: Array
+    detect_force: Array
+    detect_after: Array
+    ramp: Array
+    f_int_d: Array
+
+    def init_state(self) -> ContactState:
+        dt = self.force.dtype
+        return ContactState(
+            in_contact=jnp.zeros((), bool),
+            t_contact=jnp.asarray(jnp.inf, dt),
+            p_latch=jnp.zeros(3, dt),
+            R_latch=jnp.eye(3, dtype=dt),
+        )
+
+    def command(self, state: ContactState, t: Array, obs: TaskObservation) -> tuple[Command, ContactState]:
+        R, p, V, A = pose_twist_accel(self.profile, t)
+        armed = jnp.logical_and(~state.in_contact, t >= self.detect_after)
+        detected = jnp.logical_and(armed, self.press_dir @ obs.F_ext_world[:3] > self.detect_force)
+        p_c_now = obs.p_world_obj + obs.R_world_obj @ self.r_contact
+        state = ContactState(
+            in_contact=state.in_contact | detected,
+            t_contact=jnp.where(detected, t, state.t_contact),
+            p_latch=jnp.where(detected, p_c_now, state.p_latch),
+            R_latch=jnp.where(detected, R, state.R_latch),
+        )
+        c = state.in_contact
+        zero = jnp.zeros(6, V.dtype)
+        s = quintic(jnp.where(c, (t - state.t_contact) / self.ramp, 0.0))
+        F_d = jnp.concatenate([s * self.force * self.press_dir, jnp.zeros(3, V.dtype)])
+        cmd = Command(
+            R_d=jnp.where(c, state.R_latch, R),
+            p_d=jnp.where(c, state.p_latch, p),
+            V_d=jnp.where(c, zero, V),
+            A_d=jnp.where(c, zero, A),
+            F_d=jnp.where(c, F_d, zero),
+            f_int_d=self.f_int_d,
+            r_obj_contact=jnp.where(c, self.r_contact, jnp.zeros_like(self.r_contact)),
+        )
+        return cmd, state
+
+
+def com_command(cmd: Command) -> tuple[Array, Array]:
+    """The commanded pose of the centre of mass implied by a command of C: ``(R_d, p_d − R_d r)``."""
+    return cmd.R_d, cmd.p_d - cmd.R_d @ cmd.r_obj_contact
+
+
+def quat_of(R: Array) -> Array:
+    """Orientation as a ``(w, x, y, z)`` quaternion, for recording."""
+    return se3.rot_to_quat(R)
