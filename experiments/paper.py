@@ -9,6 +9,14 @@ Trajectories (digest §6.7): a quintic (minimum-jerk) blend, starting after 0.3 
 holding still and lasting 2.0 s (fig4, fig4-rot; peak speed 0.11 m/s and 0.33 rad/s),
 then 0.7 s of holding. The paper gives neither profile nor duration.
 
+Joint friction. The plant's arms have the toolbox's viscous friction; their Coulomb
+friction (MuJoCo ``frictionloss``) is off in the reproductions (``coulomb_scale = 0``).
+Eq. 16 has no friction term, the controller compensates its nominal friction model at the
+measured velocity, and with the toolbox's full Coulomb friction static friction locks the
+squeeze that builds up while the arms start and stop: the internal force then exceeds
+the paper's ±1 N bound, which the paper's internal-force PI gains (0.2, 0.6) cannot undo
+within the run. ``objimp reproduce --coulomb 1`` runs that case.
+
 Ideal mass (digest §6.4): ``m_d = 1.0 kg`` as quoted by the paper (the real bar has 0.5 kg).
 """
 
@@ -40,6 +48,8 @@ class Experiment:
       duration: s, simulated time.
       move: keyword arguments of the task builder (see :func:`build_task`).
       description: one line for humans.
+      coulomb_scale: factor on the arms' Coulomb friction in the plant (and in the
+        controller's model); see the module docstring.
     """
 
     name: str
@@ -49,6 +59,7 @@ class Experiment:
     duration: float
     move: dict[str, Any]
     description: str
+    coulomb_scale: float = 0.0
 
 
 PAPER_EXP1_GAINS = dict(kp=(1500.0, 1600.0), kv=20.0, int_kp=0.2, int_ki=0.6, ideal_mass=1.0, ideal_inertia=(1, 1, 1))

@@ -7,6 +7,7 @@ DIR and moved into place only when complete, so a failed run leaves DIR as it wa
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import pathlib
@@ -27,12 +28,19 @@ from objimp_jax.plant import load_scene
 ENGINES = ("mjx", "c")
 
 
-def run_experiment(name: str, engine: str = "mjx", dtype: Any = jnp.float64) -> dict[str, Any]:
-    """Simulate one experiment; returns records (numpy), metrics and timings."""
+def run_experiment(
+    name: str, engine: str = "mjx", dtype: Any = jnp.float64, coulomb_scale: float | None = None
+) -> dict[str, Any]:
+    """Simulate one experiment; returns records (numpy), metrics and timings.
+
+    ``coulomb_scale`` overrides the experiment's factor on the arms' Coulomb friction.
+    """
     if engine not in ENGINES:
         raise ObjimpError(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
     exp = paper.get(name)
-    scene = load_scene(exp.scene)
+    if coulomb_scale is not None:
+        exp = dataclasses.replace(exp, coulomb_scale=float(coulomb_scale))
+    scene = load_scene(exp.scene, coulomb_scale=exp.coulomb_scale)
     timing = paper.timing_for(exp)
     n_windows = round(exp.duration / (timing.arm_every * scene.dt))
     gains = paper.make_gains(exp, scene, dtype=dtype)
@@ -55,6 +63,7 @@ def run_experiment(name: str, engine: str = "mjx", dtype: Any = jnp.float64) -> 
         "scene": scene,
         "rollout": out,
         "metrics": m,
+        "engine": engine,
         "compile_s": t_compiled - t_start,
         "run_s": t_end - t_compiled,
     }
@@ -130,6 +139,8 @@ def write_outputs(result: dict[str, Any], out_dir: pathlib.Path) -> None:
             "metrics": m,
             "gains": {k: list(v) if isinstance(v, tuple) else v for k, v in exp.gains.items()},
             "duration_s": exp.duration,
+            "coulomb_scale": exp.coulomb_scale,
+            "engine": result["engine"],
             "compile_s": result["compile_s"],
             "run_s": result["run_s"],
             "device": str(jax.devices()[0]),

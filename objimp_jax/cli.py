@@ -47,7 +47,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     all_pass = True
     for n in names:
         t0 = time.perf_counter()
-        result = reproduce.run_experiment(n, engine=args.engine, dtype=dtype)
+        result = reproduce.run_experiment(n, engine=args.engine, dtype=dtype, coulomb_scale=args.coulomb)
         target = out if args.name else out / n
         reproduce.write_outputs(result, target)
         m = result["metrics"]
@@ -82,6 +82,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--engine", default="mjx", help="mjx (default) or c (the MuJoCo C engine)")
     r.add_argument("--device", default="cpu", choices=("cpu", "gpu"), help="where JAX runs (default cpu)")
     r.add_argument("--precision", default="float64", choices=("float32", "float64"))
+    r.add_argument(
+        "--coulomb",
+        type=float,
+        default=None,
+        help="factor on the arms' Coulomb friction (default: the experiment's, 0; 1 = the toolbox's values)",
+    )
     r.set_defaults(func=_cmd_reproduce)
     return p
 

@@ -111,10 +111,12 @@ class ObjectState:
     Attributes:
       int_integral: (d,) integral of the internal-force error (clamped).
       acc_prev: (6,) last cycle's ideal acceleration ``V̇_pc`` (for ``fext_mode="ideal"``).
+      fext_filtered: (6,) the low-pass filtered external-force estimate (body, at O).
     """
 
     int_integral: Array
     acc_prev: Array
+    fext_filtered: Array
 
 
 @pytree_dataclass
@@ -146,7 +148,9 @@ class ObjectOutput:
 
 def init_object_state(grasps: GraspSet, dtype=jnp.float32) -> ObjectState:
     """Zero integral and zero previous acceleration."""
-    return ObjectState(int_integral=jnp.zeros(grasps.d, dtype), acc_prev=jnp.zeros(6, dtype))
+    return ObjectState(
+        int_integral=jnp.zeros(grasps.d, dtype), acc_prev=jnp.zeros(6, dtype), fext_filtered=jnp.zeros(6, dtype)
+    )
 
 
 def ideal_inertia_matrix(g: Gains) -> Array:
@@ -231,7 +235,10 @@ def object_module(
     I_O = objects.inertia_at_contact(obj, r)
     Q_O = objects.bias_at_contact(obj, r, V_pc, g_body)
     a_est = cmd.A_d if g.fext_mode == FEXT_COMMANDED else state.acc_prev
-    F_ext_hat = I_O @ a_est + Q_O - F_meas_net
+    F_ext_raw = I_O @ a_est + Q_O - F_meas_net
+    # Optional first-order low-pass (fext_filter_tau = 0: the raw estimate, as in the paper).
+    alpha = dt / (g.fext_filter_tau + dt)
+    F_ext_hat = state.fext_filtered + alpha * (F_ext_raw - state.fext_filtered)
 
     # Target impedance (11): E_ext = Ad_{g_oc}ᵀ F_ext − F_d (F_d taken to C's body axes).
     Ad_oc = objects.offset_adjoint(r)
@@ -274,7 +281,7 @@ def object_module(
         f_meas=f_meas,
         f_int_meas=f_int_meas,
     )
-    return out, ObjectState(int_integral=integral, acc_prev=Vdot_pc_d)
+    return out, ObjectState(int_integral=integral, acc_prev=Vdot_pc_d, fext_filtered=F_ext_hat)
 
 
 def _object_twist_at_grasps(grasps: GraspSet, V_obj: Array) -> Array:

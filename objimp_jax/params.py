@@ -45,6 +45,8 @@ class Gains:
       dls_lambda: () maximal damping of the damped least-squares inverse of ``J`` (eq. 16).
       sigma_threshold: () below this smallest singular value of ``J`` the damping ramps in
         and the arm reports ``near_singular``.
+      fext_filter_tau: () s, time constant of a first-order low-pass filter on the
+        external-force estimate (0: no filter, the paper's law).
       fext_mode: static, ``"commanded"`` or ``"ideal"``: the acceleration used in the
         external-force estimate (eq. 9).
     """
@@ -60,6 +62,7 @@ class Gains:
     null_damping: Array
     dls_lambda: Array
     sigma_threshold: Array
+    fext_filter_tau: Array
     fext_mode: str = static_field(default=FEXT_IDEAL)
 
 
@@ -112,6 +115,7 @@ def make_gains(
     null_damping: float = 20.0,
     dls_lambda: float = 0.05,
     sigma_threshold: float = 0.02,
+    fext_filter_tau: float = 0.0,
     fext_mode: str = FEXT_IDEAL,
     dtype: Any = jnp.float32,
 ) -> Gains:
@@ -145,6 +149,7 @@ def make_gains(
         null_damping=jnp.asarray(null_damping, dtype),
         dls_lambda=jnp.asarray(dls_lambda, dtype),
         sigma_threshold=jnp.asarray(sigma_threshold, dtype),
+        fext_filter_tau=jnp.asarray(fext_filter_tau, dtype),
         fext_mode=fext_mode,
     )
     validate_gains(g, grasps)
@@ -165,6 +170,7 @@ def _rules(d: int) -> dict[str, tuple[tuple[int, ...], str]]:
         "null_damping": ((), "nonneg"),
         "dls_lambda": ((), "nonneg"),
         "sigma_threshold": ((), "positive"),
+        "fext_filter_tau": ((), "nonneg"),
     }
 
 

@@ -147,6 +147,9 @@ def load_scene(name: str, coulomb_scale: float = 1.0) -> Scene:
 
 def scene_from_model(name: str, m: mujoco.MjModel) -> Scene:
     """Resolve a scene from a MuJoCo model (see the module docstring for the names)."""
+    prefixes = _arm_prefixes(m)
+    if len(prefixes) < 2:
+        raise ObjimpError(f"scene {name!r} has {len(prefixes)} arm(s); the coordination law needs at least 2")
     obj_body = _id(m, mujoco.mjtObj.mjOBJ_BODY, OBJECT_BODY)
     obj_jnt = _id(m, mujoco.mjtObj.mjOBJ_JOINT, OBJECT_JOINT)
     if np.abs(m.body_ipos[obj_body]).max() > 1e-9 or np.abs(m.body_iquat[obj_body] - [1, 0, 0, 0]).max() > 1e-9:
@@ -158,7 +161,7 @@ def scene_from_model(name: str, m: mujoco.MjModel) -> Scene:
     T_w_obj = _pose(d.xpos[obj_body], d.xmat[obj_body])
 
     arms, params, kinds, R_og, p_og = [], [], [], [], []
-    for prefix in _arm_prefixes(m):
+    for prefix in prefixes:
         jids = [_id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{prefix}j{j}") for j in range(1, 7)]
         acts = [_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{prefix}m{j}") for j in range(1, 7)]
         ft = _id(m, mujoco.mjtObj.mjOBJ_SITE, f"{prefix}ft")
@@ -197,8 +200,6 @@ def scene_from_model(name: str, m: mujoco.MjModel) -> Scene:
         kinds.append(kind)
         R_og.append(T_o_g[:3, :3])
         p_og.append(T_o_g[:3, 3])
-    if len(arms) < 2:
-        raise ObjimpError(f"scene {name!r} has {len(arms)} arm(s); the coordination law needs at least 2")
     grasps = grasp.make_grasp_set(kinds, np.stack(R_og), np.stack(p_og))
     obj = ObjectParams(
         mass=jnp.asarray(float(m.body_mass[obj_body])), inertia=jnp.asarray(np.diag(m.body_inertia[obj_body]))

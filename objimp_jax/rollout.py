@@ -157,13 +157,17 @@ def init_controller_state(ctrl: Controller, task: Any) -> ControllerState:
     )
 
 
+PRIME_PASSES = 4
+
+
 def prime(ctrl: Controller, task: Any, s0: Sensed) -> ControllerState:
     """The controller state at t = 0, holding torques included.
 
     The plant starts at rest at its home pose with the controller already holding it: one
     object and arm tick on the home reading give the initial torques (the module's memory
-    stays fresh). The loops apply these torques and recompute the sensors before the first
-    real tick, so no reading of an unheld plant enters the run.
+    stays fresh). The loops apply these torques and recompute the sensors, ``PRIME_PASSES``
+    times (the first reading is of an unheld plant; each pass shrinks the error of the
+    external-force estimate by about m / (m + arm inertia)), before the first real tick.
     """
     cs = init_controller_state(ctrl, task)
     held = arm_tick(ctrl, object_tick(ctrl, task, cs, s0, jnp.zeros((), ctrl.g_world.dtype)), s0)
@@ -311,8 +315,9 @@ def make_mjx_rollout(scene: Scene, timing: Timing, n_windows: int) -> Callable[.
             bad = ~jnp.all(jnp.isfinite(d.qpos)) | (rec.weld_gap > DIVERGED_GAP)
             return (d, cs, pending, pend_t, off > 0), (rec, bad)
 
-        cs = prime(ctrl, task, sense_d(d0))
-        d0 = mjx.forward(mx, d0.replace(ctrl=d0.ctrl.at[act].set(cs.tau.reshape(-1).astype(d0.ctrl.dtype))))
+        for _ in range(PRIME_PASSES):
+            cs = prime(ctrl, task, sense_d(d0))
+            d0 = mjx.forward(mx, d0.replace(ctrl=d0.ctrl.at[act].set(cs.tau.reshape(-1).astype(d0.ctrl.dtype))))
         carry = (d0, cs, sense_d(d0), jnp.zeros((), d0.qpos.dtype), jnp.zeros((), bool))
         (_, cs, _, _, _), (recs, bad) = jax.lax.scan(window, carry, (jnp.arange(n_windows), offsets))
         return Rollout(records=recs, diverged=jnp.any(bad), near_singular=cs.near_singular, saturated=cs.saturated)
@@ -341,9 +346,11 @@ def run_c(scene: Scene, ctrl: Controller, task: Any, timing: Timing, n_windows: 
     arm_j = jax.jit(arm_tick)
     rec_j = jax.jit(lambda cs, s, sx, sm, t: record(scene, cs, s, sx, sm, t))
     dtype = ctrl.g_world.dtype
-    cs = jax.jit(prime)(ctrl, task, sense_j(*(jnp.asarray(x, dtype) for x in (d.qpos, d.qvel, d.sensordata))))
-    d.ctrl[act] = np.asarray(cs.tau).reshape(-1)
-    mujoco.mj_forward(m, d)
+    prime_j = jax.jit(prime)
+    for _ in range(PRIME_PASSES):
+        cs = prime_j(ctrl, task, sense_j(*(jnp.asarray(x, dtype) for x in (d.qpos, d.qvel, d.sensordata))))
+        d.ctrl[act] = np.asarray(cs.tau).reshape(-1)
+        mujoco.mj_forward(m, d)
     recs, bad = [], False
     for step in range(n_windows * timing.arm_every):
         t = jnp.asarray(step * scene.dt, dtype)

@@ -77,8 +77,11 @@ class ContactTask:
     exceeds ``detect_force``, once ``t ≥ detect_after`` (the start-up transient of the
     estimate is not a contact). From then on the target point is C (``r_contact``, on the
     object's surface), the position command is latched at C's measured position at that
-    instant (the detected environment position), the velocity command is zero and the
-    commanded external force ramps from 0 to ``force`` along ``press_dir`` over ``ramp`` s.
+    instant (the detected environment position) in the directions across ``press_dir``
+    and follows C's measured position along it (the environment's position, as it yields),
+    so that the stiffness does not fight the commanded force; the velocity command is zero
+    and the commanded external force ramps from 0 to ``force`` along ``press_dir`` over
+    ``ramp`` s. Along ``press_dir`` the object then obeys ``m ẍ + K_v ẋ = F_ext − F_d``.
 
     Attributes:
       profile: commanded pose of the centre of mass before contact.
@@ -124,9 +127,11 @@ class ContactTask:
         zero = jnp.zeros(6, V.dtype)
         s = quintic(jnp.where(c, (t - state.t_contact) / self.ramp, 0.0))
         F_d = jnp.concatenate([s * self.force * self.press_dir, jnp.zeros(3, V.dtype)])
+        n = self.press_dir
+        p_contact = state.p_latch + n * (n @ (p_c_now - state.p_latch))
         cmd = Command(
             R_d=jnp.where(c, state.R_latch, R),
-            p_d=jnp.where(c, state.p_latch, p),
+            p_d=jnp.where(c, p_contact, p),
             V_d=jnp.where(c, zero, V),
             A_d=jnp.where(c, zero, A),
             F_d=jnp.where(c, F_d, zero),

@@ -71,7 +71,11 @@ def random_command(rng, gs, meas, r=None):
 
 
 def random_state(rng, gs):
-    return law.ObjectState(int_integral=jnp.asarray(rng.normal(size=gs.d)), acc_prev=jnp.asarray(rng.normal(size=6)))
+    return law.ObjectState(
+        int_integral=jnp.asarray(rng.normal(size=gs.d)),
+        acc_prev=jnp.asarray(rng.normal(size=6)),
+        fext_filtered=jnp.asarray(rng.normal(size=6)),
+    )
 
 
 # --- the target impedance (choice 1: restoring sign) -------------------------------------
