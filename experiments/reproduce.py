@@ -8,6 +8,7 @@ DIR and moved into place only when complete, so a failed run leaves DIR as it wa
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import pathlib
@@ -40,8 +41,8 @@ def run_experiment(
     exp = paper.get(name)
     if coulomb_scale is not None:
         exp = dataclasses.replace(exp, coulomb_scale=float(coulomb_scale))
-    scene = load_scene(exp.scene, coulomb_scale=exp.coulomb_scale)
     timing = paper.timing_for(exp)
+    scene, fn = _compiled(exp.scene, exp.coulomb_scale, timing, exp.duration, engine)
     n_windows = round(exp.duration / (timing.arm_every * scene.dt))
     gains = paper.make_gains(exp, scene, dtype=dtype)
     ctrl = rollout.nominal_controller(scene, gains, timing, dtype)
@@ -49,8 +50,11 @@ def run_experiment(
     t_start = time.perf_counter()
     if engine == "mjx":
         mx, d0 = rollout.mjx_home(scene, dtype)
-        fn = jax.jit(rollout.make_mjx_rollout(scene, timing, n_windows))
-        compiled = fn.lower(mx, d0, ctrl, task).compile()
+        fn, executables = fn
+        key = jax.tree_util.tree_structure((mx, d0, ctrl, task)), dtype
+        if key not in executables:
+            executables[key] = fn.lower(mx, d0, ctrl, task).compile()
+        compiled = executables[key]
         t_compiled = time.perf_counter()
         out = jax.block_until_ready(compiled(mx, d0, ctrl, task))
     else:
@@ -67,6 +71,16 @@ def run_experiment(
         "compile_s": t_compiled - t_start,
         "run_s": t_end - t_compiled,
     }
+
+
+@functools.cache
+def _compiled(scene_name: str, coulomb_scale: float, timing: rollout.Timing, duration: float, engine: str):
+    """The scene, the jitted rollout and its compiled executables (by argument structure),
+    shared by experiments with the same scene and length: fig4 and fig4-rot compile once."""
+    scene = load_scene(scene_name, coulomb_scale=coulomb_scale)
+    n_windows = round(duration / (timing.arm_every * scene.dt))
+    fn = (jax.jit(rollout.make_mjx_rollout(scene, timing, n_windows)), {}) if engine == "mjx" else None
+    return scene, fn
 
 
 def experiment_metrics(exp: paper.Experiment, out: rollout.Rollout) -> dict[str, Any]:

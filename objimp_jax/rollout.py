@@ -267,8 +267,16 @@ class Rollout:
     saturated: Array
 
 
-# A weld that opens by more than this, or a NaN, marks a world as diverged.
+# A NaN or infinity in the state, a weld that opens by more than DIVERGED_GAP, or an object
+# farther than DIVERGED_ERR from its command marks a world as diverged.
 DIVERGED_GAP = 0.01  # m
+DIVERGED_ERR = 0.1  # m
+
+
+def _diverged(qpos: Array, qvel: Array, rec: Record) -> Array:
+    finite = jnp.all(jnp.isfinite(qpos)) & jnp.all(jnp.isfinite(qvel)) & jnp.all(jnp.isfinite(rec.obj_pos))
+    far = jnp.linalg.norm(rec.obj_pos - rec.obj_pos_cmd) > DIVERGED_ERR
+    return ~finite | (rec.weld_gap > DIVERGED_GAP) | far
 
 
 def make_mjx_rollout(scene: Scene, timing: Timing, n_windows: int) -> Callable[..., Rollout]:
@@ -312,7 +320,7 @@ def make_mjx_rollout(scene: Scene, timing: Timing, n_windows: int) -> Callable[.
                 return (mjx.step(mx, d), pending, pend_t), None
 
             (d, pending, pend_t), _ = jax.lax.scan(inner, (d, pending, pend_t), jnp.arange(n_inner))
-            bad = ~jnp.all(jnp.isfinite(d.qpos)) | (rec.weld_gap > DIVERGED_GAP)
+            bad = _diverged(d.qpos, d.qvel, rec)
             return (d, cs, pending, pend_t, off > 0), (rec, bad)
 
         for _ in range(PRIME_PASSES):
@@ -363,7 +371,7 @@ def run_c(scene: Scene, ctrl: Controller, task: Any, timing: Timing, n_windows: 
                 cs = arm_j(ctrl, cs, s)
                 r = rec_j(cs, s, jnp.asarray(d.site_xpos, dtype), jnp.asarray(d.site_xmat, dtype), t)
                 recs.append(r)
-                bad = bad or (not np.all(np.isfinite(d.qpos))) or float(r.weld_gap) > DIVERGED_GAP
+                bad = bad or bool(_diverged(jnp.asarray(d.qpos), jnp.asarray(d.qvel), r))
                 d.ctrl[act] = np.asarray(cs.tau).reshape(-1)
         mujoco.mj_step(m, d)
     stacked = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *recs)

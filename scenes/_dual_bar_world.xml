@@ -45,7 +45,7 @@
            only geoms whose conaffinity has bit 2 (the scale pad), never the arms. Contact
            parameters equal to the pad's, since MuJoCo mixes the two geoms' values. -->
       <geom name="bar_geom" type="capsule" fromto="0 -0.475 0  0 0.475 0" size="0.015"
-            contype="2" conaffinity="0" condim="3" friction="0.8 0.005 0.0001"
+            contype="2" conaffinity="0" condim="1" friction="0.8 0.005 0.0001"
             solref="0.002 1" solimp="0.95 0.99 0.001" rgba="0.2 0.4 0.8 1"/>
       <site name="bar_centre" pos="0 0 0" size="0.01"/>
       <!-- Grasp frames at the bar ends, oriented as the arm's `ft` site at home, so that at

@@ -215,7 +215,7 @@ def test_scale_rests_at_zero_under_gravity(scale_model):
     data.ctrl[:] = _holding_ctrl(m, data)
     slide = m.joint("scale_slide")
     assert slide.type[0] == mujoco.mjtJoint.mjJNT_SLIDE
-    assert m.jnt_stiffness[slide.id] == pytest.approx(1e5)
+    assert m.jnt_stiffness[slide.id] == pytest.approx(2000.0)
     _simulate(m, data, 0.05)
     assert abs(data.qpos[slide.qposadr[0]]) < 1e-8
     # Unloaded, the load cell reads only the pad's own 1e-6 kg.
