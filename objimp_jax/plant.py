@@ -271,6 +271,29 @@ def sense(scene: Scene, qpos: Array, qvel: Array, sensordata: Array) -> Sensed:
     return Sensed(R_world_obj=R, p_world_obj=qpos[a : a + 3], V_obj=V_obj, q=q, qd=qd, F_wrist=F, scale=scale)
 
 
+@pytree_dataclass
+class SensorNoise:
+    """What the controller's sensors add to the truth (the records keep the truth).
+
+    Attributes:
+      wrench_std: (6,) standard deviation of white noise on each wrist reading, N and N·m.
+      wrench_bias: (k, 6) constant bias of each wrist sensor, N and N·m.
+      q_std: () standard deviation of white noise on the joint encoders, rad.
+    """
+
+    wrench_std: Array
+    wrench_bias: Array
+    q_std: Array
+
+
+def add_noise(s: Sensed, noise: SensorNoise, key: Array) -> Sensed:
+    """A noisy copy of a reading: bias and Gaussian noise on the wrist wrenches, noise on q."""
+    k_f, k_q = jax.random.split(key)
+    F = s.F_wrist + noise.wrench_bias + noise.wrench_std * jax.random.normal(k_f, s.F_wrist.shape, s.F_wrist.dtype)
+    q = s.q + noise.q_std * jax.random.normal(k_q, s.q.shape, s.q.dtype)
+    return s.replace(F_wrist=F, q=q)
+
+
 def actuator_order(scene: Scene) -> np.ndarray:
     """(k*6,) actuator ids in arm-major order, to scatter torques into ``ctrl``."""
     return np.concatenate([arm.actuators for arm in scene.arms])

@@ -35,7 +35,7 @@ from objimp_jax._pytree import pytree_dataclass
 from objimp_jax.grasp import GraspSet
 from objimp_jax.objects import ObjectParams
 from objimp_jax.params import Gains
-from objimp_jax.plant import Scene, Sensed, actuator_order, sense
+from objimp_jax.plant import Scene, Sensed, SensorNoise, actuator_order, add_noise, sense
 from objimp_jax.tasks import TaskObservation, com_command
 
 try:  # MJX ships as its own package (mujoco-mjx), installed under ``mujoco.mjx``.
@@ -295,12 +295,18 @@ def make_mjx_rollout(scene: Scene, timing: Timing, n_windows: int) -> Callable[.
     def sense_d(d):
         return sense(scene, d.qpos, d.qvel, d.sensordata)
 
-    def run(mx, d0, ctrl: Controller, task: Any) -> Rollout:
+    def run(mx, d0, ctrl: Controller, task: Any, noise: SensorNoise | None = None, key: Array | None = None) -> Rollout:
+        """One world. ``noise`` (with ``key``) corrupts what the controller reads."""
+
+        def read(d, step):
+            s = sense_d(d)
+            return s, s if noise is None else add_noise(s, noise, jax.random.fold_in(key, step))
+
         def window(carry, xs):
             d, cs, pending, pend_t, has_pending = carry
             j, off = xs
             t0 = (j * n_inner).astype(d.qpos.dtype) * dt
-            s_now = sense_d(d)
+            s_true, s_now = read(d, j * n_inner)
             # Object tick: the one captured in the last window, or one falling right now.
             s_obj = jax.tree_util.tree_map(lambda a, b: jnp.where(has_pending, a, b), pending, s_now)
             t_obj = jnp.where(has_pending, pend_t, t0)
@@ -308,13 +314,13 @@ def make_mjx_rollout(scene: Scene, timing: Timing, n_windows: int) -> Callable[.
             run_obj = has_pending | (off == 0)
             cs = jax.tree_util.tree_map(lambda a, b: jnp.where(run_obj, a, b), cs_new, cs)
             cs = arm_tick(ctrl, cs, s_now)
-            rec = record(scene, cs, s_now, d.site_xpos, d.site_xmat, t0)
+            rec = record(scene, cs, s_true, d.site_xpos, d.site_xmat, t0)
             d = d.replace(ctrl=d.ctrl.at[act].set(cs.tau.reshape(-1).astype(d.ctrl.dtype)))
 
             def inner(c, i):
                 d, pending, pend_t = c
                 capture = (i == off) & (off > 0)
-                s_i = sense_d(d)
+                _, s_i = read(d, j * n_inner + i)
                 pending = jax.tree_util.tree_map(lambda a, b: jnp.where(capture, a, b), s_i, pending)
                 pend_t = jnp.where(capture, t0 + i * dt, pend_t)
                 return (mjx.step(mx, d), pending, pend_t), None
@@ -324,13 +330,30 @@ def make_mjx_rollout(scene: Scene, timing: Timing, n_windows: int) -> Callable[.
             return (d, cs, pending, pend_t, off > 0), (rec, bad)
 
         for _ in range(PRIME_PASSES):
-            cs = prime(ctrl, task, sense_d(d0))
+            cs = prime(ctrl, task, read(d0, 0)[1])
             d0 = mjx.forward(mx, d0.replace(ctrl=d0.ctrl.at[act].set(cs.tau.reshape(-1).astype(d0.ctrl.dtype))))
-        carry = (d0, cs, sense_d(d0), jnp.zeros((), d0.qpos.dtype), jnp.zeros((), bool))
+        carry = (d0, cs, read(d0, 0)[1], jnp.zeros((), d0.qpos.dtype), jnp.zeros((), bool))
         (_, cs, _, _, _), (recs, bad) = jax.lax.scan(window, carry, (jnp.arange(n_windows), offsets))
         return Rollout(records=recs, diverged=jnp.any(bad), near_singular=cs.near_singular, saturated=cs.saturated)
 
     return run
+
+
+def shard_worlds(tree: Any) -> Any:
+    """Spread the leading (world) axis of every leaf over all local devices.
+
+    With one device this is the identity. With several, the batch size must be a multiple
+    of the device count; a ``jax.jit`` of a ``jax.vmap``-ed rollout then runs each device's
+    worlds on that device (the computation is partitioned by the inputs' sharding).
+    """
+    devices = jax.local_devices()
+    if len(devices) == 1:
+        return tree
+    n = {x.shape[0] for x in jax.tree_util.tree_leaves(tree)}
+    if len(n) != 1 or next(iter(n)) % len(devices):
+        raise ValueError(f"world batch sizes {sorted(n)} must be one multiple of the {len(devices)} devices")
+    mesh = jax.sharding.Mesh(np.array(devices), ("worlds",))
+    return jax.device_put(tree, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("worlds")))
 
 
 def home_data(scene: Scene) -> mujoco.MjData:
@@ -341,22 +364,37 @@ def home_data(scene: Scene) -> mujoco.MjData:
     return d
 
 
-def run_c(scene: Scene, ctrl: Controller, task: Any, timing: Timing, n_windows: int) -> Rollout:
+def run_c(
+    scene: Scene,
+    ctrl: Controller,
+    task: Any,
+    timing: Timing,
+    n_windows: int,
+    noise: SensorNoise | None = None,
+    key: Array | None = None,
+) -> Rollout:
     """The same closed loop on the MuJoCo C engine (``mujoco.mj_step``), one world.
 
-    The controller is the same jitted JAX code as in the MJX loop; only the physics differs.
+    The controller is the same jitted JAX code as in the MJX loop, with the same noise
+    stream for the same ``key``; only the physics differs.
     """
     m = scene.model
     d = home_data(scene)
     act = actuator_order(scene)
-    sense_j = jax.jit(lambda qp, qv, sd: sense(scene, qp, qv, sd))
+    sense_true = jax.jit(lambda qp, qv, sd: sense(scene, qp, qv, sd))
+    noisy_j = jax.jit(add_noise)
+
+    def sense_j(qp, qv, sd, step=0):
+        s = sense_true(qp, qv, sd)
+        return (s, s) if noise is None else (s, noisy_j(s, noise, jax.random.fold_in(key, step)))
+
     obj_j = jax.jit(object_tick)
     arm_j = jax.jit(arm_tick)
     rec_j = jax.jit(lambda cs, s, sx, sm, t: record(scene, cs, s, sx, sm, t))
     dtype = ctrl.g_world.dtype
     prime_j = jax.jit(prime)
     for _ in range(PRIME_PASSES):
-        cs = prime_j(ctrl, task, sense_j(*(jnp.asarray(x, dtype) for x in (d.qpos, d.qvel, d.sensordata))))
+        cs = prime_j(ctrl, task, sense_j(*(jnp.asarray(x, dtype) for x in (d.qpos, d.qvel, d.sensordata)))[1])
         d.ctrl[act] = np.asarray(cs.tau).reshape(-1)
         mujoco.mj_forward(m, d)
     recs, bad = [], False
@@ -364,12 +402,12 @@ def run_c(scene: Scene, ctrl: Controller, task: Any, timing: Timing, n_windows: 
         t = jnp.asarray(step * scene.dt, dtype)
         obj_tick, arm_tick_now = step % timing.object_every == 0, step % timing.arm_every == 0
         if obj_tick or arm_tick_now:
-            s = sense_j(*(jnp.asarray(x, dtype) for x in (d.qpos, d.qvel, d.sensordata)))
+            s_true, s = sense_j(*(jnp.asarray(x, dtype) for x in (d.qpos, d.qvel, d.sensordata)), step)
             if obj_tick:
                 cs = obj_j(ctrl, task, cs, s, t)
             if arm_tick_now:
                 cs = arm_j(ctrl, cs, s)
-                r = rec_j(cs, s, jnp.asarray(d.site_xpos, dtype), jnp.asarray(d.site_xmat, dtype), t)
+                r = rec_j(cs, s_true, jnp.asarray(d.site_xpos, dtype), jnp.asarray(d.site_xmat, dtype), t)
                 recs.append(r)
                 bad = bad or bool(_diverged(jnp.asarray(d.qpos), jnp.asarray(d.qvel), r))
                 d.ctrl[act] = np.asarray(cs.tau).reshape(-1)
@@ -404,4 +442,5 @@ __all__ = [
     "object_tick",
     "record",
     "run_c",
+    "shard_worlds",
 ]

@@ -195,7 +195,7 @@ def test_only_bar_and_pad_can_collide(scale_model):
     assert accepting == {"scale_pad_geom"}
     assert m.npair == 0
     for name in ("bar_geom", "scale_pad_geom"):
-        assert m.geom(name).condim[0] == 3
+        assert m.geom(name).condim[0] == 1  # frictionless pan (see dual_bar_scale.xml)
     assert m.geom("bar_geom").type[0] == mujoco.mjtGeom.mjGEOM_CAPSULE
     assert m.geom("scale_pad_geom").type[0] == mujoco.mjtGeom.mjGEOM_BOX
 

@@ -1,0 +1,57 @@
+"""Worlds sharded over several devices give the same results as on one (4 CPU devices)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+SCRIPT = textwrap.dedent(
+    """
+    import jax, jax.numpy as jnp, numpy as np
+    jax.config.update("jax_enable_x64", True)
+    assert len(jax.local_devices()) == 4, jax.local_devices()
+    from objimp_jax import grasp, law, objects, params, rollout
+    I3 = np.eye(3)
+    gs = grasp.make_grasp_set(("rigid", "rigid"), np.stack([I3, I3]), np.array([[0, -0.49, 0], [0, 0.49, 0]]))
+    g = params.make_gains(gs, dtype=jnp.float64)
+    obj = objects.ObjectParams(mass=jnp.asarray(0.5), inertia=jnp.diag(jnp.array([0.04, 0.001, 0.04])))
+    rng = np.random.default_rng(0)
+    n = 8
+    meas = law.Measurement(
+        R_world_obj=jnp.stack([jnp.eye(3)] * n), p_world_obj=jnp.asarray(rng.normal(size=(n, 3))),
+        V_obj=jnp.asarray(rng.normal(size=(n, 6))), R_world_wrist=jnp.stack([jnp.stack([jnp.eye(3)] * 2)] * n),
+        p_world_wrist=jnp.asarray(rng.normal(size=(n, 2, 3))), V_wrist=jnp.asarray(rng.normal(size=(n, 2, 6))),
+        F_wrist=jnp.asarray(rng.normal(size=(n, 2, 6))))
+    cmd = law.Command(R_d=jnp.eye(3), p_d=jnp.zeros(3), V_d=jnp.zeros(6), A_d=jnp.zeros(6), F_d=jnp.zeros(6),
+                      f_int_d=jnp.zeros(12), r_obj_contact=jnp.zeros(3))
+    st = law.init_object_state(gs, jnp.float64)
+    def one(m):
+        return law.object_module(g, obj, gs, st, m, cmd, 0.0022, jnp.array([0, 0, -9.81]))[0].F_wrist_d
+
+    f = jax.jit(jax.vmap(one))
+    plain = f(meas)
+    sharded_in = rollout.shard_worlds(meas)
+    assert len(sharded_in.V_obj.sharding.device_set) == 4
+    sharded = f(sharded_in)
+    assert len(sharded.sharding.device_set) == 4
+    np.testing.assert_allclose(np.asarray(sharded), np.asarray(plain), atol=1e-12)
+    try:
+        rollout.shard_worlds(jax.tree_util.tree_map(lambda x: x[:6], meas))
+    except ValueError as e:
+        assert "multiple of the 4 devices" in str(e)
+    else:
+        raise AssertionError("a batch of 6 on 4 devices must be refused")
+    print("SHARDING OK")
+    """
+)
+
+
+def test_sharded_worlds_match_unsharded():
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4 --xla_cpu_enable_concurrency_optimized_scheduler=false"
+    env["JAX_PLATFORMS"] = "cpu"
+    r = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "SHARDING OK" in r.stdout
