@@ -15,6 +15,7 @@ All ids are resolved here, once, as Python ints and numpy arrays.
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -292,6 +293,15 @@ def add_noise(s: Sensed, noise: SensorNoise, key: Array) -> Sensed:
     F = s.F_wrist + noise.wrench_bias + noise.wrench_std * jax.random.normal(k_f, s.F_wrist.shape, s.F_wrist.dtype)
     q = s.q + noise.q_std * jax.random.normal(k_q, s.q.shape, s.q.dtype)
     return s.replace(F_wrist=F, q=q)
+
+
+def scale_object(mx: Any, scene: Scene, factor: Array) -> Any:
+    """An MJX model whose object mass and inertia are ``factor`` times the scene's: a plant
+    that differs from the controller's nominal model (traced, so it vmaps over worlds)."""
+    b = scene.obj_body
+    return mx.replace(
+        body_mass=mx.body_mass.at[b].multiply(factor), body_inertia=mx.body_inertia.at[b].multiply(factor)
+    )
 
 
 def actuator_order(scene: Scene) -> np.ndarray:

@@ -223,8 +223,15 @@ def _site_pose(site_xpos: Array, site_xmat: Array, i: int) -> tuple[Array, Array
     return site_xmat[i].reshape(3, 3), site_xpos[i]
 
 
-def record(scene: Scene, cs: ControllerState, s: Sensed, site_xpos: Array, site_xmat: Array, t: Array) -> Record:
-    """Build one record from the plant's arrays (MJX or C)."""
+def record(
+    scene: Scene, task: Any, cs: ControllerState, s: Sensed, site_xpos: Array, site_xmat: Array, t: Array
+) -> Record:
+    """Build one record from the plant's arrays (MJX or C).
+
+    The commanded pose is the task's command at the record's own time ``t`` (not the one
+    the object module holds since its last tick), so the recorded position error is the
+    error against the commanded trajectory itself.
+    """
     g_pos, g_wr, gaps = [], [], []
     for i, a in enumerate(scene.arms):
         R_ft, p_ft = _site_pose(site_xpos, site_xmat, a.ft_site)
@@ -237,7 +244,8 @@ def record(scene: Scene, cs: ControllerState, s: Sensed, site_xpos: Array, site_
     # The environment's wrench on the object (about its centre): what the scale's load
     # cell measures, pushing up; zero in scenes without one.
     env = jnp.zeros(6, s.scale.dtype).at[2].set(s.scale)
-    R_cmd, p_cmd = com_command(cs.cmd)
+    obs = TaskObservation(R_world_obj=s.R_world_obj, p_world_obj=s.p_world_obj, F_ext_world=_f_ext_world(s, cs.obj_out))
+    R_cmd, p_cmd = com_command(task.command(cs.task_state, t, obs)[0])
     return Record(
         t=t,
         obj_pos=s.p_world_obj,
@@ -314,7 +322,7 @@ def make_mjx_rollout(scene: Scene, timing: Timing, n_windows: int) -> Callable[.
             run_obj = has_pending | (off == 0)
             cs = jax.tree_util.tree_map(lambda a, b: jnp.where(run_obj, a, b), cs_new, cs)
             cs = arm_tick(ctrl, cs, s_now)
-            rec = record(scene, cs, s_true, d.site_xpos, d.site_xmat, t0)
+            rec = record(scene, task, cs, s_true, d.site_xpos, d.site_xmat, t0)
             d = d.replace(ctrl=d.ctrl.at[act].set(cs.tau.reshape(-1).astype(d.ctrl.dtype)))
 
             def inner(c, i):
@@ -390,7 +398,7 @@ def run_c(
 
     obj_j = jax.jit(object_tick)
     arm_j = jax.jit(arm_tick)
-    rec_j = jax.jit(lambda cs, s, sx, sm, t: record(scene, cs, s, sx, sm, t))
+    rec_j = jax.jit(lambda cs, s, sx, sm, t: record(scene, task, cs, s, sx, sm, t))
     dtype = ctrl.g_world.dtype
     prime_j = jax.jit(prime)
     for _ in range(PRIME_PASSES):

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from experiments import paper
-from objimp_jax import metrics, rollout
+from objimp_jax import metrics, plant, rollout
 from objimp_jax.plant import load_scene
 
 SHORT = dataclasses.replace(
@@ -74,14 +74,19 @@ def test_diverging_world_is_flagged_and_the_rollout_is_not_recompiled(setup):
 
 
 def test_vmap_over_worlds_matches_single_runs(setup):
-    """Two worlds in one batch: the nominal one and one with a heavier controller model
-    of the bar; each equals its own single run."""
-    ctrl = setup["ctrl"]
-    heavy = ctrl.replace(obj=ctrl.obj.replace(mass=ctrl.obj.mass * 1.2))
-    batch = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), ctrl, heavy)
+    """Two worlds in one batch: the nominal plant and one whose bar is 20 % heavier than
+    the controller believes; each equals its own single run, and they differ."""
+    mx = setup["mx"]
+    heavy = plant.scale_object(mx, setup["scene"], 1.2)
+    batch = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), mx, heavy)
     run = rollout.make_mjx_rollout(setup["scene"], setup["timing"], setup["n_windows"])
-    out = jax.jit(jax.vmap(run, in_axes=(None, None, 0, None)))(setup["mx"], setup["d0"], batch, setup["task"])
+    out = jax.jit(jax.vmap(run, in_axes=(0, None, None, None)))(batch, setup["d0"], setup["ctrl"], setup["task"])
     np.testing.assert_allclose(out.records.obj_pos[0], setup["out"].records.obj_pos, atol=1e-9)
-    single_heavy = setup["fn"](setup["mx"], setup["d0"], heavy, setup["task"])
+    single_heavy = setup["fn"](heavy, setup["d0"], setup["ctrl"], setup["task"])
     np.testing.assert_allclose(out.records.obj_pos[1], single_heavy.records.obj_pos, atol=1e-9)
     assert np.abs(np.asarray(out.records.obj_pos[1] - out.records.obj_pos[0])).max() > 1e-7
+    # The heavier bar really is heavier: unknown to the controller, it sags below the
+    # nominal one before the move starts (the estimate takes the extra weight for an
+    # external force, which the impedance yields to).
+    z = np.asarray(out.records.obj_pos[:, :25, 2])
+    assert (z[0] - z[1]).mean() > 1e-4
