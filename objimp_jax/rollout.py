@@ -46,7 +46,15 @@ except ImportError:  # pragma: no cover - a broken install
 
 @dataclasses.dataclass(frozen=True)
 class Timing:
-    """Module periods in physics steps. ``single_rate(n)`` runs both every ``n`` steps."""
+    """Module periods in physics steps.
+
+    The default is the paper's hardware: object module every 22 steps (2.2 ms), arm modules
+    every 17 (1.7 ms). ``single_rate(n)`` runs both every ``n`` steps, in the same cycle
+    (object first): cheaper to trace and to run for sweeps, but it changes the loop the
+    paper ran — the arms no longer run faster than the object module and the two are never
+    out of phase, so delays (and with them the force loop's stability margin on stiff
+    contact) differ from a faithful reproduction.
+    """
 
     object_every: int = 22
     arm_every: int = 17
