@@ -28,7 +28,9 @@ Choices the paper leaves open (digest §6), made here and tested in ``tests/test
    ``N (f_int_d − f_meas)`` with a clamped integral (anti-windup).
 7. **External-force estimate** (eq. 9): ``F_ext = I_O a + Q_O − W_SSH F_w`` with ``a`` the
    commanded acceleration (``fext_mode="commanded"``) or last cycle's ideal acceleration
-   (``"ideal"``, kept in the controller state).
+   (``"ideal"``, kept in the controller state). An optional first-order low-pass
+   (``Gains.fext_filter_tau``, default 0 = none, the paper's law) exists for noisy sensors;
+   on stiff contact it adds lag and destabilises the force loop.
 8. **A_Id** (eq. 12, non-rigid grasps only) damps the hands' free motion relative to the
    object: ``A_Id = −null_damping · (W_hᵀ V_h − Wᵀ V_o)``; ``N_S`` removes it wherever the
    grasp constrains the motion.
