@@ -62,6 +62,32 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0 if all_pass else 1
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from experiments import config, sweep
+
+    cfg = config.load_sweep(args.config)  # every config error is raised before DIR is touched
+    doc = sweep.run_sweep(cfg, args.out, force=args.force)
+    t = doc["timings"]
+    print(
+        f"sweep: {doc['n_pass']}/{doc['n_configurations']} configurations pass ({t['total_s']:.1f} s, "
+        f"compile {t['compile_s']:.1f} s, {t['chunks_reused']} chunks resumed) -> {args.out}"
+    )
+    return 0
+
+
+def _cmd_montecarlo(args: argparse.Namespace) -> int:
+    from experiments import config, montecarlo
+
+    cfg = config.load_montecarlo(args.config)
+    doc = montecarlo.run_montecarlo(cfg, args.out, force=args.force)
+    t, lo, hi = doc["timings"], *doc["pass_rate_ci"]
+    print(
+        f"montecarlo: pass rate {doc['pass_rate']:.3f} (95 % CI {lo:.3f}-{hi:.3f}) over {doc['n_worlds']} worlds, "
+        f"{doc['n_diverged']} diverged ({t['total_s']:.1f} s, compile {t['compile_s']:.1f} s) -> {args.out}"
+    )
+    return 0
+
+
 def _fmt(v) -> str:
     import numpy as np
 
@@ -89,6 +115,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="factor on the arms' Coulomb friction (default: the experiment's, 0; 1 = the toolbox's values)",
     )
     r.set_defaults(func=_cmd_reproduce)
+    for name, helptext, func in (
+        ("sweep", "batched sweep of gains and plant parameters from a TOML config", _cmd_sweep),
+        ("montecarlo", "Monte Carlo robustness over sampled worlds from a TOML config", _cmd_montecarlo),
+    ):
+        c = sub.add_parser(name, help=helptext)
+        c.add_argument("config", help="TOML config (see experiments/configs/)")
+        c.add_argument("--out", required=True, help="output folder (resumable)")
+        c.add_argument("--device", default=None, choices=("cpu", "gpu"), help="where JAX runs (default: what it finds)")
+        c.add_argument("--force", action="store_true", help="discard results of a different config in --out")
+        c.set_defaults(func=func)
     return p
 
 

@@ -1,0 +1,298 @@
+"""Batched closed-loop runs shared by sweeps and Monte Carlo: one compiled rollout per
+(scene, timing, horizon, chunk size, dtype), resumable chunks written atomically, tables.
+
+A chunk of worlds is one call of a ``jax.jit`` of ``jax.vmap`` over the rollout of one
+world. Per world: the controller (gains and nominal models), a factor on the true object's
+mass and inertia, sensor noise and a PRNG key. The compiled function returns the
+experiment's metrics only (not the trajectories), so chunks stay small.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import functools
+import io
+import json
+import os
+import pathlib
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from experiments import paper
+from objimp_jax import metrics, plant, rollout
+from objimp_jax.errors import ObjimpError
+
+AXES = "xyz"
+
+
+@contextlib.contextmanager
+def precision(name: str):
+    """Run in ``name`` ("float32" or "float64"): MJX in float32 needs JAX's x64 mode off
+    (with it on, parts of the step promote to float64). The previous mode is restored."""
+    previous = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", name == "float64")
+    try:
+        yield jnp.float64 if name == "float64" else jnp.float32
+    finally:
+        jax.config.update("jax_enable_x64", previous)
+
+
+def world_metrics(kind: str, out: rollout.Rollout) -> dict[str, jax.Array]:
+    """The experiment's metrics of one world (traced), with ``pass`` and the run's flags."""
+    m = metrics.free_motion_metrics(out.records) if kind == "free" else metrics.contact_metrics(out.records)
+    m["pass"] = metrics.overall_pass(m, out.diverged)
+    m["diverged"] = out.diverged
+    m["near_singular"] = out.near_singular
+    m["torque_saturated"] = out.saturated
+    return m
+
+
+@functools.cache
+def _batched(scene_name: str, coulomb_scale: float, timing: rollout.Timing, n_windows: int, kind: str):
+    scene = plant.load_scene(scene_name, coulomb_scale=coulomb_scale)
+    run = rollout.make_mjx_rollout(scene, timing, n_windows)
+
+    def one(mx0, d0, ctrl, task, obj_scale, noise, key):
+        out = run(plant.scale_object(mx0, scene, obj_scale), d0, ctrl, task, noise, key)
+        return world_metrics(kind, out)
+
+    return scene, jax.jit(jax.vmap(one, in_axes=(None, None, 0, None, 0, 0, 0))), {}
+
+
+@functools.cache
+def home(scene_name: str, coulomb_scale: float, dtype: Any):
+    scene = plant.load_scene(scene_name, coulomb_scale=coulomb_scale)
+    return rollout.mjx_home(scene, dtype)
+
+
+class Runner:
+    """Everything fixed across the worlds of one run: experiment, scene, task, compiled code."""
+
+    def __init__(self, exp: paper.Experiment, dtype: Any):
+        self.exp = exp
+        self.dtype = dtype
+        self.timing = paper.timing_for(exp)
+        self.scene, self._fn, self._exe = _batched(
+            exp.scene, exp.coulomb_scale, self.timing, self.n_windows_for(exp), exp.kind
+        )
+        self.task = paper.build_task(exp, self.scene, dtype)
+        self.mx, self.d0 = home(exp.scene, exp.coulomb_scale, dtype)
+        self.compile_s = 0.0
+
+    def n_windows_for(self, exp: paper.Experiment) -> int:
+        scene = plant.load_scene(exp.scene, coulomb_scale=exp.coulomb_scale)
+        return round(exp.duration / (self.timing.arm_every * scene.dt))
+
+    def controller(self, **gain_overrides: Any) -> rollout.Controller:
+        gains = paper.make_gains(self.exp, self.scene, dtype=self.dtype, **gain_overrides)
+        return rollout.nominal_controller(self.scene, gains, self.timing, self.dtype)
+
+    def zero_noise(self) -> plant.SensorNoise:
+        k = self.scene.k
+        z = lambda *s: jnp.zeros(s, self.dtype)  # noqa: E731
+        return plant.SensorNoise(wrench_std=z(6), wrench_bias=z(k, 6), q_std=z())
+
+    def __call__(self, ctrls, obj_scale, noise, keys) -> dict[str, np.ndarray]:
+        """Run one chunk; every argument has a leading world axis."""
+        scale = jnp.asarray(obj_scale, self.dtype)
+        n_dev = len(jax.local_devices())
+        if n_dev > 1 and len(scale) % n_dev == 0:
+            ctrls, scale, noise, keys = rollout.shard_worlds((ctrls, scale, noise, keys))
+        args = (self.mx, self.d0, ctrls, self.task, scale, noise, keys)
+        leaves, treedef = jax.tree_util.tree_flatten(args)
+        key = treedef, tuple((np.shape(x), str(getattr(x, "dtype", type(x)))) for x in leaves)
+        if key not in self._exe:
+            t0 = time.perf_counter()
+            self._exe[key] = self._fn.lower(*args).compile()
+            self.compile_s += time.perf_counter() - t0
+        out = jax.block_until_ready(self._exe[key](*args))
+        return jax.tree_util.tree_map(np.asarray, out)
+
+
+def stack(trees: list[Any]) -> Any:
+    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *trees)
+
+
+def padded_chunks(n: int, chunk: int) -> list[np.ndarray]:
+    """Index arrays of ``chunk`` worlds each; the last is padded by repeating its last index
+    (so every chunk has one shape and one compiled executable); padding is dropped later."""
+    out = []
+    for i0 in range(0, n, chunk):
+        idx = np.arange(i0, min(i0 + chunk, n))
+        out.append(np.concatenate([idx, np.full(chunk - len(idx), idx[-1])]))
+    return out
+
+
+# ---------------------------------------------------------------- output folder and chunks
+
+LOCK = "config.lock.json"
+
+
+def prepare_dir(out: pathlib.Path, raw: dict[str, Any], fingerprint: str, force: bool) -> None:
+    """Claim ``out`` for this config: refuse a different config's chunks unless ``force``."""
+    lock = out / LOCK
+    if lock.exists():
+        try:
+            old = json.loads(lock.read_text()).get("fingerprint")
+        except (OSError, json.JSONDecodeError):
+            old = None
+        if old != fingerprint:
+            if not force:
+                raise ObjimpError(
+                    f"{out} holds results of a different config (fingerprint {old}, this one {fingerprint}); "
+                    "use another --out or pass --force to discard them"
+                )
+            shutil.rmtree(out / "chunks", ignore_errors=True)
+    elif force:
+        shutil.rmtree(out / "chunks", ignore_errors=True)
+    (out / "chunks").mkdir(parents=True, exist_ok=True)
+    write_text(lock, json.dumps({"fingerprint": fingerprint, "config": raw}, indent=2, default=str) + "\n")
+
+
+def write_bytes(path: pathlib.Path, data: bytes) -> None:
+    """Write a file atomically: a temporary file beside it, then a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        pathlib.Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_text(path: pathlib.Path, text: str) -> None:
+    write_bytes(path, text.encode())
+
+
+def run_chunks(
+    out: pathlib.Path,
+    n: int,
+    chunk: int,
+    run_chunk: Callable[[np.ndarray], dict[str, np.ndarray]],
+    label: str,
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Run (or load) every chunk of ``n`` worlds; returns per-world results and timings.
+
+    A chunk already on disk is loaded, not rerun; a new one is written atomically as soon as
+    it is done, so an interrupted run continues where it stopped.
+    """
+    chunks = padded_chunks(n, chunk)
+    results, t_start, ran, reused = [], time.perf_counter(), 0, 0
+    for c, idx in enumerate(chunks):
+        path = out / "chunks" / f"chunk_{c:05d}.npz"
+        n_real = len(np.unique(idx))
+        if path.exists():
+            with np.load(path) as z:
+                r = {k: z[k] for k in z.files}
+            reused += 1
+        else:
+            r = run_chunk(idx)
+            buf = io.BytesIO()
+            np.savez(buf, **r)
+            write_bytes(path, buf.getvalue())
+            ran += 1
+        results.append({k: v[:n_real] for k, v in r.items()})
+        done = min((c + 1) * chunk, n)
+        el = time.perf_counter() - t_start
+        rate = (done - reused * chunk) / el if ran and el > 0 else float("nan")
+        eta = (n - done) / rate if rate == rate and rate > 0 else 0.0
+        print(
+            f"{label}: [{'#' * (20 * done // n):<20}] {done}/{n} worlds, {rate:.2f} worlds/s, ETA {eta:.0f} s",
+            file=sys.stderr,
+            flush=True,
+        )
+    merged = {k: np.concatenate([r[k] for r in results]) for k in results[0]}
+    return merged, {"chunks": len(chunks), "chunks_run": ran, "chunks_reused": reused, "chunk_size": chunk,
+                    "wall_s": time.perf_counter() - t_start}  # fmt: skip
+
+
+# ------------------------------------------------------------------------------- tables
+
+
+def flat_columns(res: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Per-world metrics as 1-D columns: a (n, 3) metric becomes ``name_x``, ``_y``, ``_z``."""
+    cols = {}
+    for k, v in res.items():
+        v = np.asarray(v)
+        if v.ndim == 1:
+            cols[k] = v
+        else:
+            flat = v.reshape(len(v), -1)
+            names = AXES if flat.shape[1] == 3 else [str(i) for i in range(flat.shape[1])]
+            for j, s in enumerate(names):
+                cols[f"{k}_{s}"] = flat[:, j]
+    return cols
+
+
+def ordered(cols: dict[str, np.ndarray]) -> list[str]:
+    """Metrics first, then ``pass_*``, then ``pass`` and the run's flags."""
+    flags = ("pass", "diverged", "near_singular", "torque_saturated")
+    m = [k for k in cols if not k.startswith("pass_") and k not in flags]
+    return m + [k for k in cols if k.startswith("pass_")] + [k for k in flags if k in cols]
+
+
+def _cell(v: Any) -> Any:
+    if isinstance(v, np.bool_ | bool):
+        return bool(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.floating):
+        return repr(float(v))
+    if isinstance(v, tuple):
+        return " ".join(str(_cell(x)) for x in v)
+    return v
+
+
+def write_csv(path: pathlib.Path, params: list[dict[str, Any]], cols: dict[str, np.ndarray]) -> None:
+    names = list(params[0]) if params else []
+    keys = ordered(cols)
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(names + keys)
+    for i, p in enumerate(params):
+        w.writerow([_cell(p[n]) for n in names] + [_cell(cols[k][i]) for k in keys])
+    write_text(path, buf.getvalue())
+
+
+def versions() -> dict[str, str]:
+    import mujoco
+
+    import objimp_jax
+
+    return {
+        "objimp_jax": getattr(objimp_jax, "__version__", "0.1.0"),
+        "jax": jax.__version__,
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "python": sys.version.split()[0],
+        "device": str(jax.devices()[0]),
+        "n_devices": str(len(jax.local_devices())),
+    }
+
+
+def jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, float | np.floating):
+        x = float(x)
+        return x if np.isfinite(x) else None
+    return x

@@ -1,0 +1,238 @@
+"""``objimp montecarlo CONFIG --out DIR``: robustness of one experiment over sampled worlds.
+
+Each world draws its uncertain quantities with ``jax.random`` from the config's seed and
+the world's index (``fold_in(PRNGKey(seed), world)``), so a world's draw does not depend on
+the chunk size or on how many worlds run, and the same config gives identical results.
+What can be uncertain (see :data:`experiments.config.UNCERTAIN_KEYS`): the true object's
+mass and inertia (a factor on the scene's; the plant then differs from the controller's
+model), the controller's nominal object mass and inertia (model mismatch the other way),
+white noise and a constant bias on the wrist force/torque readings, and joint encoder noise.
+
+Outputs in DIR: ``summary.json`` (``n_worlds``, ``pass_rate`` and its Wilson 95 % interval,
+overall and per bound; quantiles of each metric; counts of diverged worlds — a diverged
+world counts as a failure of every bound, never dropped), ``results.csv`` (parameters and
+metrics per world), ``metrics.png`` (the empirical CDF of each metric), ``worst_*.json``
+(the worst worlds with the seed and parameters that reproduce them) and ``chunks/``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import pathlib
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from experiments import batched
+from experiments.config import UNCERTAIN_KEYS, Dist, MonteCarloConfig, experiment_of, fingerprint
+from experiments.sweep import headline
+
+# Wrist torque noise and bias, per N of force noise and bias (N·m per N).
+TORQUE_PER_FORCE = 0.1
+NOISE_STREAM = 1000  # fold_in index of a world's sensor-noise stream
+QUANTILES = (0.0, 0.05, 0.25, 0.5, 0.75, 0.95, 1.0)
+N_WORST = 3
+
+
+def world_key(seed: int, world: int) -> jax.Array:
+    return jax.random.fold_in(jax.random.PRNGKey(seed), world)
+
+
+def _draw(d: Dist, key: jax.Array, shape: tuple[int, ...] = ()) -> jax.Array:
+    if d.dist == "uniform":
+        return jax.random.uniform(key, shape, minval=d.low, maxval=d.high)
+    return jnp.clip(d.mean + d.std * jax.random.normal(key, shape), d.low, d.high)
+
+
+def sample_world(cfg: MonteCarloConfig, k: int, world: int) -> dict[str, np.ndarray]:
+    """The uncertain quantities of one world (nominal where the config leaves one out)."""
+    kw = world_key(cfg.seed, world)
+    out = {"object_mass_scale": 1.0, "model_mass_scale": 1.0, "wrench_std": 0.0, "q_std": 0.0}
+    out["wrench_bias"] = np.zeros((k, 3))
+    for j, name in enumerate(UNCERTAIN_KEYS):
+        if name not in cfg.uncertain:
+            continue
+        shape = (k, 3) if name == "wrench_bias" else ()
+        out[name] = np.asarray(_draw(cfg.uncertain[name], jax.random.fold_in(kw, j), shape))
+    return out
+
+
+def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval (95 % by default) of a proportion k / n."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, mid - half), min(1.0, mid + half))
+
+
+def run_montecarlo(cfg: MonteCarloConfig, out: str | pathlib.Path, force: bool = False) -> dict[str, Any]:
+    with batched.precision(cfg.common.precision) as dtype:
+        return _run(cfg, pathlib.Path(out), force, dtype)
+
+
+def _run(cfg: MonteCarloConfig, out: pathlib.Path, force: bool, dtype: Any) -> dict[str, Any]:
+    """Run all worlds of ``cfg`` (resuming from ``out``); returns the ``summary.json`` document."""
+    t_start = time.perf_counter()
+    out = pathlib.Path(out)
+    exp = experiment_of(cfg.common)
+    fp = fingerprint(cfg.raw)
+    batched.prepare_dir(out, cfg.raw, fp, force)
+    runner = batched.Runner(exp, dtype)
+    k = runner.scene.k
+    ctrl0 = runner.controller()
+    draws = [sample_world(cfg, k, w) for w in range(cfg.n_worlds)]
+
+    def run_chunk(idx: np.ndarray) -> dict[str, np.ndarray]:
+        b = len(idx)
+        ctrls = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (b, *x.shape)), ctrl0)
+        ms = jnp.asarray([draws[i]["model_mass_scale"] for i in idx], dtype)
+        ctrls = ctrls.replace(
+            obj=ctrls.obj.replace(mass=ctrls.obj.mass * ms, inertia=ctrls.obj.inertia * ms.reshape(b, 1, 1))
+        )
+        f_std = jnp.asarray([draws[i]["wrench_std"] for i in idx], dtype)[:, None]
+        bias = jnp.asarray(np.stack([draws[i]["wrench_bias"] for i in idx]), dtype)
+        noise = runner.zero_noise()
+        noise = noise.replace(
+            wrench_std=f_std * jnp.asarray([1, 1, 1, TORQUE_PER_FORCE, TORQUE_PER_FORCE, TORQUE_PER_FORCE], dtype),
+            wrench_bias=jnp.concatenate([bias, TORQUE_PER_FORCE * bias], axis=-1),
+            q_std=jnp.asarray([draws[i]["q_std"] for i in idx], dtype),
+        )
+        keys = jnp.stack([jax.random.fold_in(world_key(cfg.seed, int(i)), NOISE_STREAM) for i in idx])
+        scale = np.array([draws[i]["object_mass_scale"] for i in idx])
+        return runner(ctrls, scale, noise, keys)
+
+    chunk = min(cfg.common.chunk, cfg.n_worlds)
+    res, timing = batched.run_chunks(out, cfg.n_worlds, chunk, run_chunk, "montecarlo")
+    cols = batched.flat_columns(res)
+    params = [_world_params(cfg, w, d) for w, d in enumerate(draws)]
+    batched.write_csv(out / "results.csv", params, cols)
+    summary = summarize(cols)
+    doc = {
+        "experiment": exp.name,
+        "scene": exp.scene,
+        "duration_s": exp.duration,
+        "move": exp.move,
+        "seed": cfg.seed,
+        **summary,
+        "uncertain": {k: vars(v) for k, v in cfg.uncertain.items()},
+        "fingerprint": fp,
+        "config": cfg.raw,
+        "versions": batched.versions(),
+        "timings": {**timing, "compile_s": runner.compile_s, "total_s": time.perf_counter() - t_start},
+    }
+    batched.write_text(out / "summary.json", json.dumps(batched.jsonable(doc), indent=2) + "\n")
+    _write_worst(cfg, exp.kind, cols, params, out)
+    plot_cdfs(exp.kind, cols, out / "metrics.png")
+    return doc
+
+
+def _world_params(cfg: MonteCarloConfig, w: int, d: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "world": w,
+        "seed": cfg.seed,
+        "object_mass_scale": float(d["object_mass_scale"]),
+        "model_mass_scale": float(d["model_mass_scale"]),
+        "wrench_std_N": float(d["wrench_std"]),
+        "wrench_bias_max_N": float(np.max(np.abs(d["wrench_bias"]))),
+        "q_std_rad": float(d["q_std"]),
+    }
+
+
+def summarize(cols: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Pass rates with Wilson intervals (a diverged world fails every bound) and quantiles."""
+    n = len(cols["pass"])
+    div = cols["diverged"].astype(bool)
+    ok = cols["pass"].astype(bool) & ~div
+    per_bound = {}
+    for k in cols:
+        if k.startswith("pass_"):
+            kk = int(np.sum(cols[k].astype(bool) & ~div))
+            per_bound[k[5:]] = {"n_pass": kk, "pass_rate": kk / n, "pass_rate_ci": list(wilson(kk, n))}
+    flags = {"pass", "diverged", "near_singular", "torque_saturated"}
+    quant = {}
+    for k, v in cols.items():
+        if k in flags or k.startswith("pass_") or v.dtype == bool:
+            continue
+        v = np.asarray(v, float)
+        fin = np.isfinite(v)
+        quant[k] = {
+            "quantiles": dict(zip([str(q) for q in QUANTILES], np.quantile(v[fin], QUANTILES).tolist(), strict=True))
+            if fin.any()
+            else None,
+            "mean": float(np.mean(v[fin])) if fin.any() else None,
+            "n_not_finite": int(np.sum(~fin)),
+        }
+    return {
+        "n_worlds": n,
+        "n_pass": int(ok.sum()),
+        "pass_rate": float(ok.sum()) / n,
+        "pass_rate_ci": list(wilson(int(ok.sum()), n)),
+        "ci_method": "Wilson score, 95 %",
+        "per_bound": per_bound,
+        "n_diverged": int(div.sum()),
+        "n_near_singular": int(np.sum(cols["near_singular"])),
+        "n_torque_saturated": int(np.sum(cols["torque_saturated"])),
+        "metrics": quant,
+    }
+
+
+def _write_worst(cfg, kind, cols, params, out: pathlib.Path) -> None:
+    """``worst_1.json`` ...: the worlds with the largest headline error (diverged first)."""
+    name, v, _ = headline(kind, cols)[0]
+    score = np.where(cols["diverged"].astype(bool) | ~np.isfinite(v), np.inf, v)
+    order = np.argsort(-score, kind="stable")[: min(N_WORST, len(v))]
+    for r, w in enumerate(order, start=1):
+        doc = {
+            "rank": r,
+            "ranked_by": name,
+            "world": int(w),
+            "seed": cfg.seed,
+            "replay": "world w of this config: keys fold_in(PRNGKey(seed), w); draws in 'parameters'",
+            "parameters": params[w],
+            "wrench_bias_N": sample_world(cfg, len(batched.AXES) and _k(cols), int(w))["wrench_bias"],
+            "metrics": {k: cols[k][w] for k in batched.ordered(cols)},
+            "config": cfg.raw,
+        }
+        batched.write_text(out / f"worst_{r}.json", json.dumps(batched.jsonable(doc), indent=2) + "\n")
+
+
+def _k(cols: dict[str, np.ndarray]) -> int:
+    return 2  # the shipped scenes hold the object with two arms; see sample_world
+
+
+def plot_cdfs(kind: str, cols: dict[str, np.ndarray], path: pathlib.Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    heads = {n: b for n, _, b in headline(kind, cols)}
+    names = [k for k, v in cols.items() if v.dtype != bool and not k.startswith("pass")]
+    n = len(names)
+    ncol = min(4, n)
+    nrow = math.ceil(n / ncol)
+    fig, axs = plt.subplots(nrow, ncol, figsize=(3.6 * ncol, 2.8 * nrow), squeeze=False)
+    for ax, k in zip(axs.ravel(), names, strict=False):
+        v = np.sort(np.asarray(cols[k], float))
+        v = v[np.isfinite(v)]
+        if len(v):
+            ax.step(v, np.arange(1, len(v) + 1) / len(cols[k]), where="post")
+        ax.set_title(k, fontsize=8)
+        ax.set_ylim(0, 1.02)
+        ax.tick_params(labelsize=7)
+    for ax in axs.ravel()[n:]:
+        ax.axis("off")
+    fig.suptitle(f"empirical CDF over {len(cols['pass'])} worlds; bounds: {heads}", fontsize=8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    batched.write_bytes(path, buf.getvalue())

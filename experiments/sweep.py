@@ -1,0 +1,151 @@
+"""``objimp sweep CONFIG --out DIR``: a grid (or zip) of gains and plant parameters, run as
+batched MJX rollouts of one experiment.
+
+Outputs in DIR: ``results.csv`` (one row per configuration: its parameters, every metric,
+a ``pass_*`` column per bound and ``pass``), ``sweep.json`` (config, versions, timings),
+``sweep.png`` (a heat map for two swept axes, lines for one) and ``chunks/`` (the resumable
+per-chunk results; a rerun with the same config loads them instead of running again).
+"""
+
+from __future__ import annotations
+
+import pathlib
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from experiments import batched
+from experiments.config import GAIN_KEYS, SweepConfig, experiment_of, fingerprint
+
+
+def run_sweep(cfg: SweepConfig, out: str | pathlib.Path, force: bool = False) -> dict[str, Any]:
+    with batched.precision(cfg.common.precision) as dtype:
+        return _run(cfg, pathlib.Path(out), force, dtype)
+
+
+def _run(cfg: SweepConfig, out: pathlib.Path, force: bool, dtype: Any) -> dict[str, Any]:
+    """Run every configuration of ``cfg`` (resuming from ``out``); returns the ``sweep.json``
+    document with ``n_pass`` added."""
+    t_start = time.perf_counter()
+    out = pathlib.Path(out)
+    exp = experiment_of(cfg.common)
+    configs = cfg.configurations()
+    fp = fingerprint(cfg.raw)
+    batched.prepare_dir(out, cfg.raw, fp, force)
+    runner = batched.Runner(exp, dtype)
+    noise0 = runner.zero_noise()
+
+    def run_chunk(idx: np.ndarray) -> dict[str, np.ndarray]:
+        ctrls = batched.stack(
+            [runner.controller(**{k: v for k, v in configs[i].items() if k in GAIN_KEYS}) for i in idx]
+        )
+        scale = np.array([configs[i].get("object_mass_scale", 1.0) for i in idx])
+        noise = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (len(idx), *x.shape)), noise0)
+        keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(0), i))(jnp.asarray(idx))
+        return runner(ctrls, scale, noise, keys)
+
+    chunk = min(cfg.common.chunk, len(configs))
+    res, timing = batched.run_chunks(out, len(configs), chunk, run_chunk, "sweep")
+    cols = batched.flat_columns(res)
+    batched.write_csv(out / "results.csv", configs, cols)
+    n_pass = int(np.sum(cols["pass"]))
+    doc = {
+        "experiment": exp.name,
+        "scene": exp.scene,
+        "duration_s": exp.duration,
+        "move": exp.move,
+        "combine": cfg.combine,
+        "axes": {k: list(v) for k, v in cfg.axes.items()},
+        "n_configurations": len(configs),
+        "n_pass": n_pass,
+        "n_diverged": int(np.sum(cols["diverged"])),
+        "fingerprint": fp,
+        "config": cfg.raw,
+        "versions": batched.versions(),
+        "timings": {
+            **timing,
+            "compile_s": runner.compile_s,
+            "total_s": time.perf_counter() - t_start,
+        },
+    }
+    batched.write_text(out / "sweep.json", _dumps(doc))
+    plot_sweep(cfg, exp.kind, cols, out / "sweep.png")
+    return doc
+
+
+def _dumps(doc: dict[str, Any]) -> str:
+    import json
+
+    return json.dumps(batched.jsonable(doc), indent=2) + "\n"
+
+
+def _label(v: Any) -> str:
+    if isinstance(v, tuple):
+        return "(" + ", ".join(_label(x) for x in v) + ")"
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def headline(kind: str, cols: dict[str, np.ndarray]) -> list[tuple[str, np.ndarray, float | None]]:
+    """The metrics worth a plot: (name, per-world value, bound)."""
+    from objimp_jax import metrics
+
+    def peak(prefix: str) -> np.ndarray:
+        return np.max(np.stack([cols[f"{prefix}_{a}"] for a in batched.AXES]), axis=0)
+
+    if kind == "free":
+        return [
+            ("peak position error (m)", peak("pos_err_max_m"), metrics.POS_ERR_BOUND),
+            ("peak internal force (N)", peak("int_force_max_N"), metrics.INT_FORCE_BOUND),
+        ]
+    return [
+        ("peak contact force error (N)", cols["contact_force_err_max_N"], metrics.FORCE_TOL),
+        ("peak internal force (N)", peak("int_force_max_N"), metrics.INT_FORCE_BOUND),
+    ]
+
+
+def plot_sweep(cfg: SweepConfig, kind: str, cols: dict[str, np.ndarray], path: pathlib.Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    heads = headline(kind, cols)
+    names = list(cfg.axes)
+    ok = cols["pass"].astype(bool)
+    fig, axs = plt.subplots(1, len(heads), figsize=(5.5 * len(heads), 4.2), squeeze=False)
+    for ax, (title, v, bound) in zip(axs[0], heads, strict=True):
+        if len(names) == 2 and cfg.combine == "grid":
+            a, b = cfg.axes[names[0]], cfg.axes[names[1]]
+            grid = np.asarray(v, float).reshape(len(a), len(b))
+            im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+            fig.colorbar(im, ax=ax)
+            ax.set_xticks(range(len(b)), [_label(x) for x in b], rotation=30, fontsize=7)
+            ax.set_yticks(range(len(a)), [_label(x) for x in a], fontsize=7)
+            ax.set_xlabel(names[1])
+            ax.set_ylabel(names[0])
+            for i, j in np.ndindex(grid.shape):
+                ax.text(j, i, "✓" if ok.reshape(grid.shape)[i, j] else "✗", ha="center", va="center", color="w")
+        else:
+            vals = cfg.axes[names[0]]
+            scalar = len(names) == 1 and all(isinstance(x, float) for x in vals)
+            x = np.asarray(vals, float) if scalar else np.arange(len(v))
+            ax.plot(x, v, "-o", ms=3)
+            ax.scatter(x[~ok], np.asarray(v)[~ok], color="r", zorder=3, label="fails a bound")
+            if bound is not None:
+                ax.axhline(bound, color="k", ls="--", lw=0.8, label="bound")
+            ax.set_xlabel(names[0] if scalar else "configuration (results.csv row)")
+            if not scalar and len(names) == 1:
+                ax.set_xticks(x, [_label(t) for t in vals], rotation=30, fontsize=7)
+            ax.set_yscale("log" if np.all(np.asarray(v) > 0) else "linear")
+            ax.legend(fontsize=7)
+        ax.set_title(title)
+    fig.tight_layout()
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    batched.write_bytes(path, buf.getvalue())

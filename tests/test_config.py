@@ -1,0 +1,180 @@
+"""Sweep and Monte Carlo configs: validation before anything runs, chunks, intervals, draws."""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+import pytest
+
+from experiments import batched, config, montecarlo
+from objimp_jax import cli
+from objimp_jax.errors import ObjimpError
+
+CONFIGS = pathlib.Path(config.__file__).parent / "configs"
+
+SWEEP = """
+experiment = "fig4"
+duration = 0.2
+precision = "float64"
+chunk = 2
+[axes]
+kv = [10.0, 20.0]
+object_mass_scale = {start = 0.8, stop = 1.2, num = 3}
+"""
+
+
+def _write(tmp_path: pathlib.Path, text: str, name: str = "c.toml") -> pathlib.Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_demo_configs_parse_and_are_big_enough():
+    s = config.load_sweep(CONFIGS / "sweep_demo.toml")
+    assert len(s.configurations()) >= 8
+    m = config.load_montecarlo(CONFIGS / "montecarlo_demo.toml")
+    assert m.n_worlds >= 64 and m.uncertain
+
+
+def test_grid_and_zip():
+    c = config.parse_sweep(config.tomllib.loads(SWEEP))
+    rows = c.configurations()
+    assert len(rows) == 6 and rows[0] == {"kv": 10.0, "object_mass_scale": 0.8}
+    z = config.parse_sweep(config.tomllib.loads(SWEEP.replace("num = 3", "num = 2") + "\n") | {"combine": "zip"})
+    assert [r["kv"] for r in z.configurations()] == [10.0, 20.0]
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda s: s.replace("[axes]", "[axis]"), "unknown key 'axis'; did you mean 'axes'?"),
+        (lambda s: s.replace("kv =", "kvv ="), "unknown key 'kvv'; did you mean 'kv'?"),
+        (lambda s: s.replace("chunk = 2", "chunk = '2'"), "chunk: expected an integer"),
+        (lambda s: s.replace("duration = 0.2", "duration = 'long'"), "duration: expected a number"),
+        (lambda s: s.replace("[10.0, 20.0]", "[0.0, 20.0]"), "kv: must be positive"),
+        (lambda s: s.replace("[10.0, 20.0]", "[-5.0, 20.0]"), "kv: must be positive"),
+        (lambda s: s.replace("[10.0, 20.0]", "[]"), "empty list"),
+        (lambda s: s.replace("num = 3", "num = 0"), "num: must be at least 1"),
+        (lambda s: s.split("[axes]")[0], "[axes] is missing or empty"),
+        (lambda s: s.replace('"fig4"', '"fig9"'), "unknown experiment 'fig9'"),
+        (lambda s: s.replace('precision = "float64"', 'precision = "half"'), "precision: expected one of"),
+        (lambda s: s + "combine = 'zip'\n", None),  # a key after a table belongs to it
+    ],
+)
+def test_sweep_config_errors_name_the_problem(tmp_path, edit, message):
+    p = _write(tmp_path, edit(SWEEP))
+    with pytest.raises(ObjimpError) as e:
+        config.load_sweep(p)
+    msg = str(e.value)
+    assert "\n" not in msg
+    if message is not None:
+        assert message in msg, msg
+
+
+def test_zip_needs_axes_of_one_length():
+    raw = config.tomllib.loads(SWEEP) | {"combine": "zip"}
+    with pytest.raises(ObjimpError, match="one length"):
+        config.parse_sweep(raw)
+
+
+def test_malformed_toml_names_its_line(tmp_path):
+    p = _write(tmp_path, 'experiment = "fig4"\nchunk = = 2\n')
+    with pytest.raises(ObjimpError, match=r"malformed TOML.*line 2"):
+        config.load_sweep(p)
+
+
+MC = """
+experiment = "fig4"
+duration = 0.2
+precision = "float64"
+n_worlds = 8
+seed = 3
+[uncertain]
+object_mass_scale = {dist = "uniform", low = 0.8, high = 1.2}
+wrench_bias = {dist = "normal", mean = 0.0, std = 0.2, low = -0.5, high = 0.5}
+q_std = {low = 0.0, high = 1e-4}
+"""
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda s: s.replace("object_mass_scale =", "object_mas_scale ="), "did you mean 'object_mass_scale'?"),
+        (lambda s: s.replace("low = 0.8", "low = -0.8"), "low must be positive"),
+        (lambda s: s.replace("high = 1.2", "high = 0.5"), "below low"),
+        (lambda s: s.replace("n_worlds = 8", "n_worlds = 0"), "n_worlds: must be at least 1"),
+        (lambda s: s.replace("n_worlds = 8", "n_worlds = 8.5"), "n_worlds: expected an integer"),
+        (lambda s: s.replace(", low = -0.5, high = 0.5", ""), "missing explicit bound 'low'"),
+        (lambda s: s.replace('dist = "uniform"', 'dist = "cauchy"'), "dist: expected"),
+        (lambda s: s.replace("seed = 3", "seeds = 3"), "did you mean 'seed'?"),
+    ],
+)
+def test_montecarlo_config_errors(tmp_path, edit, message):
+    with pytest.raises(ObjimpError) as e:
+        config.load_montecarlo(_write(tmp_path, edit(MC)))
+    assert message in str(e.value) and "\n" not in str(e.value)
+
+
+def test_world_draws_are_deterministic_bounded_and_independent_of_n_worlds():
+    c = config.parse_montecarlo(config.tomllib.loads(MC))
+    big = config.parse_montecarlo(config.tomllib.loads(MC.replace("n_worlds = 8", "n_worlds = 80")))
+    a = [montecarlo.sample_world(c, 2, w) for w in range(8)]
+    b = [montecarlo.sample_world(big, 2, w) for w in range(8)]
+    for x, y in zip(a, b, strict=True):
+        for k in x:
+            np.testing.assert_array_equal(x[k], y[k])
+    s = np.array([x["object_mass_scale"] for x in a])
+    assert np.all((s >= 0.8) & (s <= 1.2)) and len(np.unique(s)) == 8
+    assert all(np.all(np.abs(x["wrench_bias"]) <= 0.5) and x["wrench_bias"].shape == (2, 3) for x in a)
+    assert all(x["model_mass_scale"] == 1.0 for x in a)  # not uncertain: nominal
+
+
+def test_wilson_interval():
+    lo, hi = montecarlo.wilson(5, 10)
+    assert abs(lo - 0.2366) < 1e-4 and abs(hi - 0.7634) < 1e-4
+    assert montecarlo.wilson(0, 64)[0] == 0.0 and 0.05 < montecarlo.wilson(0, 64)[1] < 0.06
+    assert montecarlo.wilson(64, 64)[1] == 1.0
+
+
+def test_summary_counts_diverged_worlds_as_failures():
+    cols = {
+        "pos_err_max_m_x": np.array([1e-5, np.nan, 2e-5]),
+        "pass_pos_err": np.array([True, True, True]),
+        "pass": np.array([True, False, True]),
+        "diverged": np.array([False, True, False]),
+        "near_singular": np.zeros(3, bool),
+        "torque_saturated": np.zeros(3, bool),
+    }
+    s = montecarlo.summarize(cols)
+    assert s["n_worlds"] == 3 and s["n_pass"] == 2 and s["n_diverged"] == 1
+    assert s["per_bound"]["pos_err"]["n_pass"] == 2
+    assert s["metrics"]["pos_err_max_m_x"]["n_not_finite"] == 1
+
+
+def test_padded_chunks():
+    c = batched.padded_chunks(5, 2)
+    assert [x.tolist() for x in c] == [[0, 1], [2, 3], [4, 4]]
+
+
+def test_a_changed_config_is_refused_unless_forced(tmp_path):
+    out = tmp_path / "out"
+    batched.prepare_dir(out, {"a": 1}, "f1", force=False)
+    (out / "chunks" / "chunk_00000.npz").write_bytes(b"x")
+    batched.prepare_dir(out, {"a": 1}, "f1", force=False)  # same config: resumes
+    assert (out / "chunks" / "chunk_00000.npz").exists()
+    with pytest.raises(ObjimpError, match="different config"):
+        batched.prepare_dir(out, {"a": 2}, "f2", force=False)
+    assert (out / "chunks" / "chunk_00000.npz").exists()
+    batched.prepare_dir(out, {"a": 2}, "f2", force=True)
+    assert not any((out / "chunks").iterdir())
+
+
+@pytest.mark.parametrize("command", ["sweep", "montecarlo"])
+def test_cli_config_error_is_one_line_and_leaves_out_dir_alone(tmp_path, capsys, command):
+    p = _write(tmp_path, SWEEP.replace("kv =", "kvv =") if command == "sweep" else MC.replace("q_std", "q_sd"))
+    out = tmp_path / "out"
+    assert cli.main([command, str(p), "--out", str(out)]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if "objimp" in line]
+    assert len(err) == 1 and err[0].startswith("objimp: error: ") and "did you mean" in err[0]
+    assert not out.exists()
