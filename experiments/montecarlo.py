@@ -31,6 +31,7 @@ import numpy as np
 from experiments import batched
 from experiments.config import UNCERTAIN_KEYS, Dist, MonteCarloConfig, experiment_of, fingerprint
 from experiments.sweep import headline
+from objimp_jax.errors import ObjimpError
 
 # Wrist torque noise and bias, per N of force noise and bias (N·m per N).
 TORQUE_PER_FORCE = 0.1
@@ -70,7 +71,8 @@ def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
     den = 1 + z * z / n
     mid = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, mid - half), min(1.0, mid + half))
+    lo, hi = max(0.0, mid - half), min(1.0, mid + half)
+    return (0.0 if k == 0 else lo, 1.0 if k == n else hi)  # exact at the ends (no rounding residue)
 
 
 def run_montecarlo(cfg: MonteCarloConfig, out: str | pathlib.Path, force: bool = False) -> dict[str, Any]:
@@ -91,23 +93,7 @@ def _run(cfg: MonteCarloConfig, out: pathlib.Path, force: bool, dtype: Any) -> d
     draws = [sample_world(cfg, k, w) for w in range(cfg.n_worlds)]
 
     def run_chunk(idx: np.ndarray) -> dict[str, np.ndarray]:
-        b = len(idx)
-        ctrls = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (b, *x.shape)), ctrl0)
-        ms = jnp.asarray([draws[i]["model_mass_scale"] for i in idx], dtype)
-        ctrls = ctrls.replace(
-            obj=ctrls.obj.replace(mass=ctrls.obj.mass * ms, inertia=ctrls.obj.inertia * ms.reshape(b, 1, 1))
-        )
-        f_std = jnp.asarray([draws[i]["wrench_std"] for i in idx], dtype)[:, None]
-        bias = jnp.asarray(np.stack([draws[i]["wrench_bias"] for i in idx]), dtype)
-        noise = runner.zero_noise()
-        noise = noise.replace(
-            wrench_std=f_std * jnp.asarray([1, 1, 1, TORQUE_PER_FORCE, TORQUE_PER_FORCE, TORQUE_PER_FORCE], dtype),
-            wrench_bias=jnp.concatenate([bias, TORQUE_PER_FORCE * bias], axis=-1),
-            q_std=jnp.asarray([draws[i]["q_std"] for i in idx], dtype),
-        )
-        keys = jnp.stack([jax.random.fold_in(world_key(cfg.seed, int(i)), NOISE_STREAM) for i in idx])
-        scale = np.array([draws[i]["object_mass_scale"] for i in idx])
-        return runner(ctrls, scale, noise, keys)
+        return runner(*world_inputs(cfg, runner, ctrl0, draws, idx))
 
     chunk = min(cfg.common.chunk, cfg.n_worlds)
     res, timing = batched.run_chunks(out, cfg.n_worlds, chunk, run_chunk, "montecarlo")
@@ -129,9 +115,29 @@ def _run(cfg: MonteCarloConfig, out: pathlib.Path, force: bool, dtype: Any) -> d
         "timings": {**timing, "compile_s": runner.compile_s, "total_s": time.perf_counter() - t_start},
     }
     batched.write_text(out / "summary.json", json.dumps(batched.jsonable(doc), indent=2) + "\n")
-    _write_worst(cfg, exp.kind, cols, params, out)
+    _write_worst(cfg, exp.kind, cols, params, draws, out)
     plot_cdfs(exp.kind, cols, out / "metrics.png")
     return doc
+
+
+def world_inputs(cfg: MonteCarloConfig, runner: batched.Runner, ctrl0: Any, draws: list[dict[str, Any]], idx):
+    """Batched inputs of the worlds ``idx``: controllers, object mass factors, noise, keys."""
+    dtype, b = runner.dtype, len(idx)
+    ctrls = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (b, *x.shape)), ctrl0)
+    ms = jnp.asarray([draws[i]["model_mass_scale"] for i in idx], dtype)
+    ctrls = ctrls.replace(
+        obj=ctrls.obj.replace(mass=ctrls.obj.mass * ms, inertia=ctrls.obj.inertia * ms.reshape(b, 1, 1))
+    )
+    f_std = jnp.asarray([draws[i]["wrench_std"] for i in idx], dtype)[:, None]
+    bias = jnp.asarray(np.stack([draws[i]["wrench_bias"] for i in idx]), dtype)
+    noise = runner.zero_noise().replace(
+        wrench_std=f_std * jnp.asarray([1, 1, 1, TORQUE_PER_FORCE, TORQUE_PER_FORCE, TORQUE_PER_FORCE], dtype),
+        wrench_bias=jnp.concatenate([bias, TORQUE_PER_FORCE * bias], axis=-1),
+        q_std=jnp.asarray([draws[i]["q_std"] for i in idx], dtype),
+    )
+    keys = jnp.stack([jax.random.fold_in(world_key(cfg.seed, int(i)), NOISE_STREAM) for i in idx])
+    scale = np.array([draws[i]["object_mass_scale"] for i in idx])
+    return ctrls, scale, noise, keys
 
 
 def _world_params(cfg: MonteCarloConfig, w: int, d: dict[str, Any]) -> dict[str, Any]:
@@ -184,7 +190,7 @@ def summarize(cols: dict[str, np.ndarray]) -> dict[str, Any]:
     }
 
 
-def _write_worst(cfg, kind, cols, params, out: pathlib.Path) -> None:
+def _write_worst(cfg, kind, cols, params, draws, out: pathlib.Path) -> None:
     """``worst_1.json`` ...: the worlds with the largest headline error (diverged first)."""
     name, v, _ = headline(kind, cols)[0]
     score = np.where(cols["diverged"].astype(bool) | ~np.isfinite(v), np.inf, v)
@@ -197,15 +203,11 @@ def _write_worst(cfg, kind, cols, params, out: pathlib.Path) -> None:
             "seed": cfg.seed,
             "replay": "world w of this config: keys fold_in(PRNGKey(seed), w); draws in 'parameters'",
             "parameters": params[w],
-            "wrench_bias_N": sample_world(cfg, len(batched.AXES) and _k(cols), int(w))["wrench_bias"],
+            "wrench_bias_N": draws[w]["wrench_bias"],
             "metrics": {k: cols[k][w] for k in batched.ordered(cols)},
             "config": cfg.raw,
         }
         batched.write_text(out / f"worst_{r}.json", json.dumps(batched.jsonable(doc), indent=2) + "\n")
-
-
-def _k(cols: dict[str, np.ndarray]) -> int:
-    return 2  # the shipped scenes hold the object with two arms; see sample_world
 
 
 def plot_cdfs(kind: str, cols: dict[str, np.ndarray], path: pathlib.Path) -> None:
@@ -236,3 +238,51 @@ def plot_cdfs(kind: str, cols: dict[str, np.ndarray], path: pathlib.Path) -> Non
     fig.savefig(buf, format="png", dpi=100)
     plt.close(fig)
     batched.write_bytes(path, buf.getvalue())
+
+
+def replay(path: str | pathlib.Path, out: str | pathlib.Path) -> dict[str, Any]:
+    """Re-run one world of a ``worst_*.json`` (its config, seed and index) as a single MJX
+    rollout and write what ``objimp reproduce`` writes (trajectory, metrics, figure), plus
+    ``replay.json`` with the world's parameters. Returns the reproduce-style result."""
+    from experiments import config, reproduce
+    from objimp_jax import plant, rollout
+
+    p = pathlib.Path(path)
+    try:
+        doc = json.loads(p.read_text())
+        raw, w = doc["config"], int(doc["world"])
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ObjimpError(f"{p}: not a worst-world file of objimp montecarlo ({e})") from None
+    cfg = config.parse_montecarlo(raw, where=str(p))
+    if not 0 <= w < cfg.n_worlds:
+        raise ObjimpError(f"{p}: world {w} is not one of the config's {cfg.n_worlds} worlds")
+    with batched.precision(cfg.common.precision) as dtype:
+        exp = experiment_of(cfg.common)
+        runner = batched.Runner(exp, dtype)
+        draw = sample_world(cfg, runner.scene.k, w)
+        ctrls, scale, noise, keys = world_inputs(cfg, runner, runner.controller(), {w: draw}, [w])
+        one = jax.tree_util.tree_map(lambda x: x[0], (ctrls, noise, keys))
+        n_windows = runner.n_windows_for(exp)
+        run = jax.jit(rollout.make_mjx_rollout(runner.scene, runner.timing, n_windows))
+        t0 = time.perf_counter()
+        mx = plant.scale_object(runner.mx, runner.scene, jnp.asarray(scale[0], dtype))
+        args = (mx, runner.d0, one[0], runner.task, one[1], one[2])
+        exe = run.lower(*args).compile()
+        t1 = time.perf_counter()
+        res = jax.block_until_ready(exe(*args))
+        t2 = time.perf_counter()
+        result = {
+            "experiment": exp,
+            "scene": runner.scene,
+            "rollout": res,
+            "metrics": reproduce.experiment_metrics(exp, res),
+            "engine": "mjx",
+            "compile_s": t1 - t0,
+            "run_s": t2 - t1,
+        }
+        out = pathlib.Path(out)
+        reproduce.write_outputs(result, out)
+        info = {"world": w, "seed": cfg.seed, "parameters": _world_params(cfg, w, draw), "source": p.name}
+        info["wrench_bias_N"] = draw["wrench_bias"]
+        batched.write_text(out / "replay.json", json.dumps(batched.jsonable(info), indent=2) + "\n")
+    return result

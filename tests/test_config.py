@@ -35,6 +35,8 @@ def test_demo_configs_parse_and_are_big_enough():
     assert len(s.configurations()) >= 8
     m = config.load_montecarlo(CONFIGS / "montecarlo_demo.toml")
     assert m.n_worlds >= 64 and m.uncertain
+    assert len(config.load_sweep(CONFIGS / "sweep_gpu.toml").configurations()) == 256
+    assert config.load_montecarlo(CONFIGS / "montecarlo_gpu.toml").n_worlds == 4096
 
 
 def test_grid_and_zip():
