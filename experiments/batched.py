@@ -206,9 +206,9 @@ def run_chunks(
         done = min((c + 1) * chunk, n)
         el = time.perf_counter() - t_start
         rate = (done - reused * chunk) / el if ran and el > 0 else float("nan")
-        eta = (n - done) / rate if rate == rate and rate > 0 else 0.0
+        speed = f"{rate:.2f} worlds/s, ETA {(n - done) / rate:.0f} s" if rate > 0 else "resumed from chunks"
         print(
-            f"{label}: [{'#' * (20 * done // n):<20}] {done}/{n} worlds, {rate:.2f} worlds/s, ETA {eta:.0f} s",
+            f"{label}: [{'#' * (20 * done // n):<20}] {done}/{n} worlds, {speed}",
             file=sys.stderr,
             flush=True,
         )

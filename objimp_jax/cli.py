@@ -88,6 +88,18 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from experiments import montecarlo
+
+    result = montecarlo.replay(args.file, args.out)
+    m = result["metrics"]
+    print(
+        f"replay: {'PASS' if bool(m['pass']) else 'FAIL'} (run {result['run_s']:.1f} s, compile "
+        f"{result['compile_s']:.1f} s) -> {args.out}"
+    )
+    return 0
+
+
 def _fmt(v) -> str:
     import numpy as np
 
@@ -125,6 +137,11 @@ def build_parser() -> argparse.ArgumentParser:
         c.add_argument("--device", default=None, choices=("cpu", "gpu"), help="where JAX runs (default: what it finds)")
         c.add_argument("--force", action="store_true", help="discard results of a different config in --out")
         c.set_defaults(func=func)
+    rp = sub.add_parser("replay", help="re-run one world of a Monte Carlo worst_*.json, with reproduce's outputs")
+    rp.add_argument("file", help="a worst_*.json written by objimp montecarlo")
+    rp.add_argument("--out", required=True, help="output folder")
+    rp.add_argument("--device", default=None, choices=("cpu", "gpu"), help="where JAX runs (default: what it finds)")
+    rp.set_defaults(func=_cmd_replay)
     return p
 
 

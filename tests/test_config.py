@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import pathlib
 
 import numpy as np
@@ -180,3 +181,13 @@ def test_cli_config_error_is_one_line_and_leaves_out_dir_alone(tmp_path, capsys,
     err = [line for line in capsys.readouterr().err.splitlines() if "objimp" in line]
     assert len(err) == 1 and err[0].startswith("objimp: error: ") and "did you mean" in err[0]
     assert not out.exists()
+
+
+def test_replay_refuses_a_file_that_is_not_a_worst_world(tmp_path, capsys):
+    bad = _write(tmp_path, '{"rank": 1}', "worst_1.json")
+    with pytest.raises(ObjimpError, match="not a worst-world file"):
+        montecarlo.replay(bad, tmp_path / "out")
+    out_of_range = _write(tmp_path, '{"world": 99, "config": ' + json.dumps(config.tomllib.loads(MC)) + "}")
+    assert cli.main(["replay", str(out_of_range), "--out", str(tmp_path / "out")]) == 2
+    assert "world 99 is not one of the config's 8 worlds" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
