@@ -37,6 +37,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     from experiments import paper, reproduce
 
+    import jax
+
+    # float32 MJX needs x64 off (its step would promote to float64 and break the scan).
+    jax.config.update("jax_enable_x64", args.precision == "float64")
     names = [args.name] if args.name else list(paper.EXPERIMENTS)
     for n in names:
         paper.get(n)  # refuse an unknown name before anything runs
