@@ -33,11 +33,10 @@ def _configure_jax(device: str) -> None:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     import pathlib
 
+    import jax
     import jax.numpy as jnp
 
     from experiments import paper, reproduce
-
-    import jax
 
     # float32 MJX needs x64 off (its step would promote to float64 and break the scan).
     jax.config.update("jax_enable_x64", args.precision == "float64")
