@@ -103,6 +103,14 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench(args: argparse.Namespace) -> int:
+    try:
+        from benchmarks import bench
+    except ImportError as e:
+        raise ObjimpError(f"objimp bench needs the benchmarks package of the repository ({e})") from None
+    return bench.main_from_args(args)
+
+
 def _fmt(v) -> str:
     import numpy as np
 
@@ -130,6 +138,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="factor on the arms' Coulomb friction (default: the experiment's, 0; 1 = the toolbox's values)",
     )
     r.set_defaults(func=_cmd_reproduce)
+    b = sub.add_parser("bench", help="closed-loop throughput on MJX (batched) and on the MuJoCo C engine")
+    b.add_argument("--device", default=None, choices=("cpu", "gpu"), help="where JAX runs (default: what it finds)")
+    b.add_argument("--quick", action="store_true", help="tiny batches and horizons (a CPU smoke run)")
+    b.add_argument("--out", default=None, help="JSON file to write")
+    b.add_argument("--batches", default=None, help="comma-separated batch sizes, e.g. 1,64,16384")
+    b.add_argument("--steps", type=int, default=None, help="physics steps per world and run (rounded up to arm ticks)")
+    b.add_argument("--repeats", type=int, default=None, help="timed runs per measurement, median (default 3)")
+    b.add_argument("--sections", default=None, help="comma-separated subset of the sections (see BENCHMARKS.md)")
+    b.add_argument("--budget", type=float, default=None, help="seconds; skip optional sections that would overrun")
+    b.add_argument("--compile-workers", type=int, default=None, help="threads compiling batch sizes (GPU default 4)")
+    b.add_argument("--precision", default=None, choices=("float32", "float64"), help="default float32")
+    b.add_argument("--matmul-precision", default="highest", help="jax_default_matmul_precision (default highest)")
+    b.add_argument("--solver-check", action="store_true", help="fig4 metrics, default vs speed solver (CPU), then exit")
+    b.set_defaults(func=_cmd_bench)
     for name, helptext, func in (
         ("sweep", "batched sweep of gains and plant parameters from a TOML config", _cmd_sweep),
         ("montecarlo", "Monte Carlo robustness over sampled worlds from a TOML config", _cmd_montecarlo),
