@@ -28,13 +28,15 @@ Sections (each one a key of the JSON document):
   and internal force, over the paper's bounds) with respect to the log-scales of four gains,
   through a short batched rollout: forward mode (``jax.jvp``, one tangent per gain) and,
   where asked, reverse mode (``jax.value_and_grad``).
-* ``profile``: at one batch, the physics alone (torques held constant, no law) with the
-  speed and the default solver settings, the physics without sensors, and the law alone,
-  to say which part of a closed-loop step takes the time.
+* ``profile``: at one batch, the physics alone (torques held constant, no law, sensors
+  computed) with the speed settings, MJX's default solver and four line-search steps, the
+  physics without sensors, and the law alone, to say which part of a closed-loop step
+  takes the time.
 * ``fig4``: the whole figure-4 run at the bench's settings on this device, with its metrics.
 
-``solver_check`` (``--solver-check``) instead compares the figure-4 metrics of the default
-solver with those of the speed settings, on the CPU, in float64 and float32.
+``solver_check`` (``--solver-check``) instead compares the figure-4 metrics of MJX's default
+solver with those of the speed settings (and of a control: the default solver with the
+gains changed by one part in a million), in float64 and float32.
 """
 
 from __future__ import annotations
@@ -95,7 +97,7 @@ FULL = dict(
     c_nsim=4096,
     c_single_nsim=64,
     c_windows=30,
-    run_c_windows=(5, 25),
+    run_c_windows=(5, 125),
     check_windows=3,
     tick_calls=300,
     tick_scan=2000,
@@ -118,7 +120,7 @@ QUICK = dict(
     tick_calls=50,
     tick_scan=100,
     grad_batch=1,
-    grad_windows=1,
+    grad_windows=2,
     rev_batch=1,
 )
 SECTIONS = ("mjx", "c_engine", "controller_tick", "memory", "gradient", "gradient_reverse", "profile", "fig4")
@@ -630,9 +632,12 @@ class CEngineBench:
         ts = []
         with jax.default_device(self.cpu):
             for nw in windows:
-                t = _now()
-                rollout.run_c(self.setup.scene, self.ctrl, self.task, self.setup.timing, nw)
-                ts.append(_now() - t)
+                best = math.inf
+                for _ in range(2):  # its set-up (jitting two helpers) varies: the best of two
+                    t = _now()
+                    rollout.run_c(self.setup.scene, self.ctrl, self.task, self.setup.timing, nw)
+                    best = min(best, _now() - t)
+                ts.append(best)
         d_steps = (windows[1] - windows[0]) * self.setup.timing.arm_every
         rate = d_steps / (ts[1] - ts[0]) if ts[1] > ts[0] else None
         return {"windows": list(windows), "run_s": ts, "env_steps_per_s": rate}
@@ -884,8 +889,8 @@ def _held_data(setup: Setup) -> Any:
 
 
 def physics_program(setup: Setup, n_steps: int) -> Callable:
-    """``(mx, d_held, scales) -> z``: ``n_steps`` of ``mjx.step`` per world with the holding
-    torques held constant, no law; vmapped over ``scales``."""
+    """``(mx, d_held, scales) -> ()``: ``n_steps`` of ``mjx.step`` per world with the holding
+    torques held constant, no law, sensors computed at every step; vmapped over ``scales``."""
 
     def one(mx, d, s):
         d = d.replace(qvel=d.qvel * s)  # a per-world input, so the batch is real
@@ -894,7 +899,9 @@ def physics_program(setup: Setup, n_steps: int) -> Callable:
             return mjx.step(mx, d), None
 
         d = jax.lax.scan(body, d, None, length=n_steps)[0]
-        return d.qpos[setup.scene.obj_qpos_adr + 2]
+        # The sensors are an output: otherwise XLA drops their (unread) computation from the
+        # loop, while the closed loop reads them at every step.
+        return d.qpos[setup.scene.obj_qpos_adr + 2] + jnp.sum(d.sensordata)
 
     return jax.vmap(one, in_axes=(None, None, 0))
 
@@ -995,9 +1002,8 @@ def run_fig4(setup: Setup) -> dict[str, Any]:
     n_windows = round(exp.duration / (timing.arm_every * scene.dt))
     fn = jax.jit(rollout.make_mjx_rollout(scene, timing, n_windows))
     t = _now()
-    lowered = fn.lower(setup.mx, setup.d0, setup.ctrl, setup.task)
-    compiled, compile_s = _compile_timed(lowered)
-    compile_s += _now() - t - compile_s  # tracing included
+    compiled, _ = _compile_timed(fn.lower(setup.mx, setup.d0, setup.ctrl, setup.task))
+    compile_s = _now() - t  # tracing included
     t = _now()
     out = jax.block_until_ready(compiled(setup.mx, setup.d0, setup.ctrl, setup.task))
     run_s = _now() - t
