@@ -1013,7 +1013,7 @@ def run_fig4(setup: Setup) -> dict[str, Any]:
         "precision": str(np.dtype(setup.dtype)),
         "compile_s": compile_s,
         "run_s": run_s,
-        "metrics": _jsonable(m),
+        "metrics": reproduce.jsonable(m),
         "obj_pos": np.asarray(out.records.obj_pos),
     }
 
@@ -1040,16 +1040,8 @@ class Fig4Bench:
             "lower_s": p.lower_s,
             "compile_s": p.compile_s,
             "run_s": run_s,
-            "metrics": _jsonable(reproduce.experiment_metrics(self.setup.exp, out)),
+            "metrics": reproduce.jsonable(reproduce.experiment_metrics(self.setup.exp, out)),
         }
-
-
-def _jsonable(m: dict[str, Any]) -> dict[str, Any]:
-    out = {}
-    for k, v in m.items():
-        a = np.asarray(v)
-        out[k] = a.tolist() if a.ndim else (bool(a) if a.dtype == bool else float(a))
-    return out
 
 
 METRIC_BOUNDS = {

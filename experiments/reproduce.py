@@ -96,7 +96,8 @@ def experiment_metrics(exp: paper.Experiment, out: rollout.Rollout) -> dict[str,
     return jax.tree_util.tree_map(np.asarray, m)
 
 
-def _jsonable(m: dict[str, Any]) -> dict[str, Any]:
+def jsonable(m: dict[str, Any]) -> dict[str, Any]:
+    """Metrics (arrays) as JSON values: lists, floats and bools."""
     out = {}
     for k, v in m.items():
         v = np.asarray(v)
@@ -143,7 +144,7 @@ def write_outputs(result: dict[str, Any], out_dir: pathlib.Path) -> None:
             scale=rec.scale,
             in_contact=rec.in_contact,
         )
-        m = _jsonable(result["metrics"])
+        m = jsonable(result["metrics"])
         doc = {
             "experiment": exp.name,
             "description": exp.description,
