@@ -30,17 +30,25 @@ ENGINES = ("mjx", "c")
 
 
 def run_experiment(
-    name: str, engine: str = "mjx", dtype: Any = jnp.float64, coulomb_scale: float | None = None
+    name: str,
+    engine: str = "mjx",
+    dtype: Any = jnp.float64,
+    coulomb_scale: float | None = None,
+    gains: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Simulate one experiment; returns records (numpy), metrics and timings.
 
-    ``coulomb_scale`` overrides the experiment's factor on the arms' Coulomb friction.
+    ``coulomb_scale`` overrides the experiment's factor on the arms' Coulomb friction;
+    ``gains`` (keyword arguments of :func:`objimp_jax.params.make_gains`, e.g. the
+    ``[gains]`` table of a ``tuned_gains.toml``) override the experiment's gains.
     """
     if engine not in ENGINES:
         raise ObjimpError(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
     exp = paper.get(name)
     if coulomb_scale is not None:
         exp = dataclasses.replace(exp, coulomb_scale=float(coulomb_scale))
+    if gains:
+        exp = dataclasses.replace(exp, gains={**exp.gains, **gains})
     timing = paper.timing_for(exp)
     scene, fn = _compiled(exp.scene, exp.coulomb_scale, timing, exp.duration, engine)
     n_windows = round(exp.duration / (timing.arm_every * scene.dt))

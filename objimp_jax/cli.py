@@ -45,12 +45,24 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         paper.get(n)  # refuse an unknown name before anything runs
     if args.engine not in reproduce.ENGINES:
         raise ObjimpError(f"unknown engine {args.engine!r}; known: {', '.join(reproduce.ENGINES)}")
+    gains = None
+    if args.gains:
+        from objimp_jax.plant import load_scene
+        from tuning.config import load_gains_file
+
+        gains = load_gains_file(args.gains)
+        for n in names:  # refuse gains that do not build before anything runs
+            exp = paper.get(n)
+            try:
+                paper.make_gains(exp, load_scene(exp.scene), **gains)
+            except ObjimpError as e:
+                raise ObjimpError(f"{args.gains}: {e}") from None
     out = pathlib.Path(args.out)
     dtype = jnp.float64 if args.precision == "float64" else jnp.float32
     all_pass = True
     for n in names:
         t0 = time.perf_counter()
-        result = reproduce.run_experiment(n, engine=args.engine, dtype=dtype, coulomb_scale=args.coulomb)
+        result = reproduce.run_experiment(n, engine=args.engine, dtype=dtype, coulomb_scale=args.coulomb, gains=gains)
         target = out if args.name else out / n
         reproduce.write_outputs(result, target)
         m = result["metrics"]
@@ -103,6 +115,23 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from tuning import config, tune
+
+    cfg = config.load_tune(args.config)  # every config error is raised before DIR is touched
+    doc = tune.run_tune(cfg, args.out)
+    s, lo, hi = doc["search"], *doc["heldout_pass_rate_ci"]
+    base = f"; {s['method']} search best {s['best_objective']:.4g} in {s['rollouts']} rollouts" if s is not None else ""
+    print(
+        f"tune: objective {doc['initial_objective']:.4g} -> {doc['best_objective']:.4g} in "
+        f"{doc['gradient']['rollouts']} rollouts{base}; "
+        f"paper's gains {doc['results']['paper']['train']['objective']:.4g}; "
+        f"held-out pass rate {doc['heldout_pass_rate']:.3f} (95 % CI {lo:.3f}-{hi:.3f}) "
+        f"({doc['timings']['total_s']:.1f} s, compile {doc['timings']['compile_s']:.1f} s) -> {args.out}"
+    )
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     try:
         from benchmarks import bench
@@ -137,6 +166,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="factor on the arms' Coulomb friction (default: the experiment's, 0; 1 = the toolbox's values)",
     )
+    r.add_argument(
+        "--gains", default=None, help="TOML file with a [gains] table (e.g. tuned_gains.toml of objimp tune)"
+    )
     r.set_defaults(func=_cmd_reproduce)
     b = sub.add_parser("bench", help="closed-loop throughput on MJX (batched) and on the MuJoCo C engine")
     b.add_argument("--device", default=None, choices=("cpu", "gpu"), help="where JAX runs (default: what it finds)")
@@ -162,6 +194,11 @@ def build_parser() -> argparse.ArgumentParser:
         c.add_argument("--device", default=None, choices=("cpu", "gpu"), help="where JAX runs (default: what it finds)")
         c.add_argument("--force", action="store_true", help="discard results of a different config in --out")
         c.set_defaults(func=func)
+    t = sub.add_parser("tune", help="tune gains against the paper's bounds (forward-mode gradient and grid search)")
+    t.add_argument("config", help="TOML config (see experiments/configs/tune_demo.toml)")
+    t.add_argument("--out", required=True, help="output folder")
+    t.add_argument("--device", default=None, choices=("cpu", "gpu"), help="where JAX runs (default: what it finds)")
+    t.set_defaults(func=_cmd_tune)
     rp = sub.add_parser("replay", help="re-run one world of a Monte Carlo worst_*.json, with reproduce's outputs")
     rp.add_argument("file", help="a worst_*.json written by objimp montecarlo")
     rp.add_argument("--out", required=True, help="output folder")

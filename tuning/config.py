@@ -1,0 +1,186 @@
+"""Tuning configs (``objimp tune CONFIG --out DIR``): TOML loading and validation.
+
+Every mistake raises a one-line :class:`~objimp_jax.errors.ObjimpError` before anything
+runs (an unknown key is named with the closest valid one). The experiment, trajectory,
+starting gains and world distributions are those of a Monte Carlo config
+(:mod:`experiments.config`) and are validated by it::
+
+    experiment = "fig4"
+    duration = 0.45             # s
+    precision = "float32"       # or "float64"
+    chunk = 16                  # (gains, world) pairs per batched evaluation
+    seed = 0                    # worlds: fold_in(PRNGKey(seed), index), as in montecarlo
+    n_train_worlds = 4          # worlds 0 .. n_train-1: the tuning objective
+    n_heldout_worlds = 32       # the next ones: never seen by the tuner, for the pass rate
+    compile = "default"         # or "fast" (cheaper XLA compile, slower run)
+    [move]                      # trajectory overrides, as in sweeps
+    [gains]                     # the starting gains (merged with the experiment's)
+    [uncertain]                 # world distributions, as in montecarlo configs
+    [tune]
+    params = ["kp_trans", "kv_trans", "int_kp", "int_ki", "q_weights"]   # see tuning.space
+    optimizer = "adam"          # or "sgd"; in log space
+    iterations = 20             # gradient evaluations (the last one only measures)
+    learning_rate = 0.3         # per step, in log units (0.3: a factor e^0.3 = 1.35)
+    clip_norm = 1.0             # optional clip of the gradient's global norm
+    [objective]
+    temperature = 0.02          # soft maximum's τ, in bounds
+    effort_weight = 0.0         # weight of mean(τ_joint²)
+    robust = "cvar"             # or "mean", over the training worlds
+    cvar_alpha = 0.75           # CVaR_α: mean of the worst 1 − α of worlds
+    [search]                    # the baseline on the same objective and worlds
+    method = "grid"             # "grid", "random" or "none"
+    points = 3                  # grid: log-spaced values per tuned entry
+    samples = 64                # random: log-uniform samples
+    seed = 1
+    [search.ranges]             # [low, high] per tuned name (every entry of a vector one)
+    kp_trans = [100.0, 10000.0]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+from typing import Any
+
+from experiments import config as exp_config
+from objimp_jax.errors import ObjimpError
+from tuning import objective
+
+TOP_KEYS = (
+    "experiment", "duration", "precision", "chunk", "seed", "n_train_worlds", "n_heldout_worlds", "compile", "move",
+    "gains", "uncertain", "tune", "objective", "search",
+)  # fmt: skip
+TUNE_KEYS = ("params", "optimizer", "iterations", "learning_rate", "clip_norm")
+OBJECTIVE_KEYS = ("temperature", "effort_weight", "robust", "cvar_alpha")
+SEARCH_KEYS = ("method", "points", "samples", "seed", "ranges")
+OPTIMIZERS = ("adam", "sgd")
+SEARCH_METHODS = ("grid", "random", "none")
+COMPILE = ("default", "fast")
+MAX_GRID = 4096
+DEFAULT_SPAN = (0.1, 10.0)  # search range when none is given: the start times these
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneConfig:
+    mc: exp_config.MonteCarloConfig  # experiment, trajectory, start gains, worlds (all of them)
+    n_train: int
+    n_heldout: int
+    compile: str
+    params: tuple[str, ...]
+    optimizer: str
+    iterations: int
+    learning_rate: float
+    clip_norm: float | None
+    objective: objective.ObjectiveSpec
+    search_method: str
+    points: int
+    samples: int
+    search_seed: int
+    ranges: dict[str, tuple[float, float]]
+    raw: dict[str, Any]
+
+
+def _table(raw: dict[str, Any], name: str, valid: tuple[str, ...], where: str) -> dict[str, Any]:
+    t = raw.get(name, {})
+    if not isinstance(t, dict):
+        raise ObjimpError(f"{where}: {name}: expected a table, got {type(t).__name__}")
+    exp_config._check_keys(t, valid, f"{where}: [{name}]")
+    return t
+
+
+def _choice(v: Any, valid: tuple[str, ...], where: str) -> str:
+    if v not in valid:
+        raise ObjimpError(f"{where}: expected one of {', '.join(valid)}, got {v!r}")
+    return v
+
+
+def parse_tune(raw: dict[str, Any], where: str = "tune config") -> TuneConfig:
+    """Validate a parsed TOML document; see the module docstring for the keys."""
+    from objimp_jax.plant import load_scene
+    from tuning.space import make_space
+
+    exp_config._check_keys(raw, TOP_KEYS, where)
+    num, integer = exp_config._number, exp_config._int
+    n_train = integer(raw.get("n_train_worlds", 4), f"{where}: n_train_worlds")
+    n_held = integer(raw.get("n_heldout_worlds", 32), f"{where}: n_heldout_worlds")
+    mc_raw = {k: raw[k] for k in ("experiment", "duration", "precision", "chunk", "seed", "move", "gains",
+                                  "uncertain") if k in raw}  # fmt: skip
+    mc_raw["n_worlds"] = n_train + n_held
+    mc = exp_config.parse_montecarlo(mc_raw, where)
+    comp = _choice(raw.get("compile", "default"), COMPILE, f"{where}: compile")
+
+    tune = _table(raw, "tune", TUNE_KEYS, where)
+    if "params" not in tune:
+        raise ObjimpError(f"{where}: [tune] needs 'params', the list of gains to tune")
+    params = tune["params"]
+    if not isinstance(params, list):
+        raise ObjimpError(f"{where}: tune.params: expected a list of names, got {params!r}")
+    exp = exp_config.experiment_of(mc.common)
+    scene = load_scene(exp.scene, coulomb_scale=exp.coulomb_scale)
+    make_space(params, scene.grasps, f"{where}: tune.params")
+    optimizer = _choice(tune.get("optimizer", "adam"), OPTIMIZERS, f"{where}: tune.optimizer")
+    iterations = integer(tune.get("iterations", 20), f"{where}: tune.iterations")
+    lr = num(tune.get("learning_rate", 0.3), f"{where}: tune.learning_rate", positive=True)
+    clip = tune.get("clip_norm")
+    clip = None if clip is None else num(clip, f"{where}: tune.clip_norm", positive=True)
+
+    ob = _table(raw, "objective", OBJECTIVE_KEYS, where)
+    temp = num(ob.get("temperature", 0.02), f"{where}: objective.temperature", positive=True)
+    effort = num(ob.get("effort_weight", 0.0), f"{where}: objective.effort_weight", nonneg=True)
+    rob = _choice(ob.get("robust", "cvar"), objective.ROBUST, f"{where}: objective.robust")
+    alpha = num(ob.get("cvar_alpha", 0.75), f"{where}: objective.cvar_alpha", nonneg=True)
+    if not alpha < 1:
+        raise ObjimpError(f"{where}: objective.cvar_alpha: must be below 1, got {alpha}")
+    spec = objective.ObjectiveSpec(exp.kind, temp, effort, rob, alpha)
+
+    se = _table(raw, "search", SEARCH_KEYS, where)
+    method = _choice(se.get("method", "grid"), SEARCH_METHODS, f"{where}: search.method")
+    points = integer(se.get("points", 3), f"{where}: search.points")
+    samples = integer(se.get("samples", 64), f"{where}: search.samples")
+    sseed = integer(se.get("seed", 1), f"{where}: search.seed", minimum=0)
+    rr = se.get("ranges", {})
+    if not isinstance(rr, dict):
+        raise ObjimpError(f"{where}: search.ranges: expected a table, got {type(rr).__name__}")
+    exp_config._check_keys(rr, tuple(params), f"{where}: [search.ranges]")
+    ranges = {}
+    for k, v in rr.items():
+        w = f"{where}: search.ranges.{k}"
+        if not isinstance(v, list) or len(v) != 2:
+            raise ObjimpError(f"{w}: expected [low, high], got {v!r}")
+        lo, hi = num(v[0], f"{w}[0]", positive=True), num(v[1], f"{w}[1]", positive=True)
+        if not lo < hi:
+            raise ObjimpError(f"{w}: low ({lo}) must be below high ({hi})")
+        ranges[k] = (lo, hi)
+    if method == "grid":
+        n_entries = sum(make_space(params, scene.grasps).sizes)
+        if points**n_entries > MAX_GRID:
+            raise ObjimpError(
+                f"{where}: search: a grid of {points}^{n_entries} = {points**n_entries} configurations is over "
+                f"{MAX_GRID}; lower search.points or use method = 'random'"
+            )
+    return TuneConfig(mc, n_train, n_held, comp, tuple(params), optimizer, iterations, lr, clip, spec, method,
+                      points, samples, sseed, ranges, raw)  # fmt: skip
+
+
+def load_tune(path: str | pathlib.Path) -> TuneConfig:
+    return parse_tune(exp_config.load_toml(path), where=str(path))
+
+
+GAINS_FILE_KEYS = ("experiment", "gains")
+
+
+def load_gains_file(path: str | pathlib.Path) -> dict[str, Any]:
+    """The ``[gains]`` table of a gains file (as ``objimp tune`` writes ``tuned_gains.toml``):
+    keyword arguments of :func:`objimp_jax.params.make_gains`, numbers or lists (tuples).
+
+    The values are checked for type here; their ranges when the gains are built. A missing
+    table, an unknown key or a non-number is a one-line error naming the file.
+    """
+    where = str(path)
+    raw = exp_config.load_toml(path)
+    exp_config._check_keys(raw, GAINS_FILE_KEYS, where)
+    g = raw.get("gains")
+    if not isinstance(g, dict) or not g:
+        raise ObjimpError(f"{where}: needs a non-empty [gains] table of make_gains keyword arguments")
+    exp_config._check_keys(g, exp_config.GAIN_KEYS, f"{where}: [gains]")
+    return {k: exp_config._numeric_value(v, f"{where}: gains.{k}") for k, v in g.items()}

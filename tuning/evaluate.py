@@ -1,0 +1,153 @@
+"""Batched evaluation of the tuning objective on MJX, and its forward-mode gradient.
+
+:class:`Problem` holds what one tuning run fixes: the experiment's scene, task, timing and
+horizon, the parameter :class:`~tuning.space.Space`, the base gains (the untuned ones) and
+the :class:`~tuning.objective.ObjectiveSpec`. It compiles two programs, each once per
+batch shape:
+
+* ``evaluate``: a ``jax.vmap`` over (gains, world) pairs of one closed-loop rollout, returning
+  the surrogate, the true metrics and pass flags (:func:`experiments.batched.world_metrics`)
+  and two per-tick series for plots. Grid and random search, held-out evaluation and the
+  paper's gains all go through it.
+* ``gradient``: for one ``theta`` shared by a batch of worlds, the per-world surrogate and
+  its Jacobian ``∂J_w/∂theta`` (W, P) in **forward mode** (``jax.jacfwd``: one ``jvp`` per
+  parameter, batched; the primal rollout is computed once), vmapped over worlds.
+
+Why forward mode. MJX's constraint solver is a ``lax.while_loop`` (more than one solver
+iteration), which JAX cannot differentiate in reverse (``jax.grad`` raises at trace time);
+forward mode passes it. With P = 2–8 gains and thousands of stiff physics steps, a
+``jvp`` per gain also keeps memory flat in the horizon (reverse mode would store every
+step's residuals), and its cost is a small multiple of the rollout. See ``tuning/README.md``
+for the measured check.
+
+A world is described by the inputs of :func:`experiments.montecarlo.world_inputs`
+(controller with its per-world nominal object model, true object factor, sensor noise, key).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from experiments import batched, paper
+from objimp_jax import plant, rollout
+from objimp_jax.params import Gains
+from tuning import objective
+from tuning.space import Space
+
+
+class Problem:
+    """A tuning problem on one experiment (see the module docstring)."""
+
+    def __init__(
+        self,
+        exp: paper.Experiment,
+        dtype: Any,
+        space: Space,
+        spec: objective.ObjectiveSpec,
+        base_gains: Gains,
+        compiler_options: dict[str, Any] | None = None,
+    ):
+        self.exp, self.dtype, self.space, self.spec, self.base = exp, dtype, space, spec, base_gains
+        self.runner = batched.Runner(exp, dtype)
+        self.scene, self.task, self.timing = self.runner.scene, self.runner.task, self.runner.timing
+        self.mx, self.d0 = self.runner.mx, self.runner.d0
+        self.n_windows = self.runner.n_windows_for(exp)
+        self.compiler_options = dict(compiler_options or {})
+        self.compile_s = 0.0
+        self.rollouts = 0  # world rollouts run (a gradient's P tangents ride on its rollout)
+        self._exe: dict[Any, Any] = {}
+        run = rollout.make_mjx_rollout(self.scene, self.timing, self.n_windows)
+        scene, task, kind = self.scene, self.task, exp.kind
+
+        def world(gains, mx0, d0, ctrl, obj_scale, noise, key):
+            out = run(plant.scale_object(mx0, scene, obj_scale), d0, ctrl.replace(gains=gains), task, noise, key)
+            J, parts = objective.world_objective(spec, out)
+            return J, parts, out
+
+        def evaluate_one(gains, mx0, d0, ctrl, obj_scale, noise, key):
+            J, parts, out = world(gains, mx0, d0, ctrl, obj_scale, noise, key)
+            m = batched.world_metrics(kind, out)
+            rec = out.records
+            series = {
+                "pos_err_m": jnp.max(jnp.abs(rec.obj_pos - rec.obj_pos_cmd), axis=-1),
+                "int_force_N": jnp.max(jnp.abs(objective._internal_series(rec)[..., :3]), axis=(-2, -1)),
+            }
+            return {"J": J, **parts, "metrics": m, "series": series}
+
+        def value_and_jac_one(theta, mx0, d0, ctrl, obj_scale, noise, key):
+            def f(th):
+                J, parts, out = world(space.gains(th, self.base), mx0, d0, ctrl, obj_scale, noise, key)
+                return J, {"J": J, **parts, "metrics": batched.world_metrics(kind, out)}
+
+            jac, aux = jax.jacfwd(f, has_aux=True)(theta)
+            jac = jnp.where(jnp.isfinite(jac) & (aux["J"] < objective.PENALTY), jac, 0.0)
+            return {**aux, "jac": jac}
+
+        ax = (0, None, None, 0, 0, 0, 0)
+        self._evaluate = jax.jit(jax.vmap(evaluate_one, in_axes=ax))
+        self._gradient = jax.jit(jax.vmap(value_and_jac_one, in_axes=(None, *ax[1:])))
+        self.time_series_t = np.arange(self.n_windows) * self.timing.arm_every * self.scene.dt
+
+    # ------------------------------------------------------------------ compiled calls
+
+    def _call(self, name: str, fn: Any, args: tuple) -> Any:
+        leaves, treedef = jax.tree_util.tree_flatten(args)
+        key = name, treedef, tuple((np.shape(x), str(getattr(x, "dtype", type(x)))) for x in leaves)
+        if key not in self._exe:
+            t0 = time.perf_counter()
+            lowered = fn.lower(*args)
+            self._exe[key] = (
+                lowered.compile(compiler_options=self.compiler_options) if self.compiler_options else lowered.compile()
+            )
+            self.compile_s += time.perf_counter() - t0
+        return jax.tree_util.tree_map(np.asarray, jax.block_until_ready(self._exe[key](*args)))
+
+    def gains_of(self, theta: Any) -> Gains:
+        """Concrete gains for ``theta`` (P,)."""
+        return self.space.gains(jnp.asarray(theta, self.dtype), self.base)
+
+    def evaluate(self, gains: Gains, worlds: tuple) -> dict[str, Any]:
+        """One batch: ``gains`` and every leaf of ``worlds`` have the same leading axis B."""
+        ctrls, scale, noise, keys = worlds
+        args = (gains, self.mx, self.d0, ctrls, jnp.asarray(scale, self.dtype), noise, keys)
+        self.rollouts += int(np.shape(scale)[0])
+        return self._call("evaluate", self._evaluate, args)
+
+    def value_and_jacobian(self, theta: Any, worlds: tuple) -> dict[str, Any]:
+        """Per-world ``J`` (W,), ``jac`` (W, P), parts and metrics at ``theta`` (P,)."""
+        ctrls, scale, noise, keys = worlds
+        args = (jnp.asarray(theta, self.dtype), self.mx, self.d0, ctrls, jnp.asarray(scale, self.dtype), noise, keys)
+        self.rollouts += int(np.shape(scale)[0])
+        return self._call("gradient", self._gradient, args)
+
+
+def take(tree: Any, idx: np.ndarray) -> Any:
+    """Rows ``idx`` of every leaf (leading axis)."""
+    return jax.tree_util.tree_map(lambda x: x[np.asarray(idx)], tree)
+
+
+def broadcast(tree: Any, n: int) -> Any:
+    """Every leaf repeated ``n`` times along a new leading axis."""
+    return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n, *jnp.shape(x))), tree)
+
+
+def concat(trees: list[Any]) -> Any:
+    return jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *trees)
+
+
+def evaluate_pairs(problem: Problem, gains: Gains, worlds: tuple, chunk: int) -> dict[str, np.ndarray]:
+    """Evaluate N (gains, world) pairs (every leaf with leading axis N) in padded chunks of
+    ``chunk`` (one compiled shape); returns the per-pair outputs, stacked (N, ...)."""
+    n = int(np.shape(worlds[1])[0])
+    outs = []
+    for idx in batched.padded_chunks(n, chunk):
+        n_real = len(np.unique(idx))
+        r = problem.evaluate(take(gains, idx), take(worlds, idx))
+        problem.rollouts -= chunk - n_real  # padding is not counted
+        outs.append(jax.tree_util.tree_map(lambda x, m=n_real: x[:m], r))
+    return jax.tree_util.tree_map(lambda *x: np.concatenate(x), *outs)
