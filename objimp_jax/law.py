@@ -36,6 +36,23 @@ Choices the paper leaves open (digest §6), made here and tested in ``tests/test
    grasp constrains the motion.
 9. The command twist and acceleration are compared with the actual twist component by
    component, as in eq. 14 (the paper's small-error form).
+
+Baselines. ``Gains.variant`` (static) replaces the object module by one of the controllers
+the paper argues against, in the same closed loop: the arm module (eq. 16), the sensing and
+the rollout are unchanged, so each variant only changes what the arms are asked for.
+
+* ``"object_impedance"``: this law (the default).
+* ``"symmetric"`` (Uchiyama and Dauchez style): kinematic coordination plus a PD wrench on
+  the pose error with gravity compensation, equal split, no object dynamics.
+* ``"master_slave"``: arm 0 position-controlled along the commanded trajectory, the others
+  force-controlled towards their equal share of the static load.
+* ``"no_distribution"`` (Schneider and Cannon style): this law with ``Q = I`` and the
+  contact point taken at the centre of mass.
+
+Their exact formulations are in the docstrings of ``_symmetric_module``,
+``_master_slave_module`` and ``_without_distribution_and_contact_point``. This law without
+its internal-force PI (``int_kp = int_ki = 0``) and with ``Q = I`` or a non-uniform ``Q``
+are gain settings, not variants.
 """
 
 from __future__ import annotations
@@ -56,7 +73,13 @@ from objimp_jax.grasp import (
     weighted_pinv,
 )
 from objimp_jax.objects import ObjectParams
-from objimp_jax.params import FEXT_COMMANDED, Gains
+from objimp_jax.params import (
+    FEXT_COMMANDED,
+    VARIANT_MASTER_SLAVE,
+    VARIANT_NO_DISTRIBUTION,
+    VARIANT_SYMMETRIC,
+    Gains,
+)
 
 
 @pytree_dataclass
@@ -198,10 +221,10 @@ def object_module(
     dt: Array | float,
     g_world: Array,
 ) -> tuple[ObjectOutput, ObjectState]:
-    """One cycle of the object module, eq. 11–15.
+    """One cycle of the object module: eq. 11–15, or the baseline named by ``g.variant``.
 
     Args:
-      g: gains.
+      g: gains (``g.variant`` is static: it picks the module at trace time).
       obj: the controller's nominal object (mass, inertia about O).
       grasps: grasp set (grasp frames fixed on the object, nominal).
       state: the module's memory.
@@ -213,7 +236,85 @@ def object_module(
     Returns:
       The cycle's outputs and the next state.
     """
+    if g.variant == VARIANT_SYMMETRIC:
+        return _symmetric_module(g, obj, grasps, state, meas, cmd, dt, g_world)
+    if g.variant == VARIANT_MASTER_SLAVE:
+        return _master_slave_module(g, obj, grasps, state, meas, cmd, dt, g_world)
+    if g.variant == VARIANT_NO_DISTRIBUTION:
+        g, cmd = _without_distribution_and_contact_point(g, cmd)
+    return _impedance_module(g, obj, grasps, state, meas, cmd, dt, g_world)
+
+
+@pytree_dataclass
+class _GraspTerms:
+    """The grasp maps at the measured hand poses and the measured grasp wrenches."""
+
+    R_cw: Array
+    p_cw: Array
+    S: Array
+    W: Array
+    W_full: Array
+    Wh: Array
+    Wh_inv: Array
+    f_meas: Array
+    F_meas_net: Array
+
+
+def _grasp_terms(grasps: GraspSet, meas: Measurement) -> _GraspTerms:
+    """Eq. 4 and 6 at the measured hand poses; ``f_meas = Sᵀ W_h⁻¹ F_w`` and ``W_S f_meas``."""
     k, dtype = grasps.k, meas.V_obj.dtype
+    R_cw, p_cw = grasp_wrist_poses(grasps, meas)
+    S = jnp.asarray(grasps.S, dtype)
+    W = grasp_matrix(grasps)  # W_S, (6, d)
+    Wh_inv = hand_map_inv(R_cw, p_cw)
+    f_meas = S.T @ Wh_inv @ meas.F_wrist.reshape(6 * k)  # transmitted components (d,)
+    return _GraspTerms(
+        R_cw=R_cw,
+        p_cw=p_cw,
+        S=S,
+        W=W,
+        W_full=W @ S.T,  # W S Sᵀ = W restricted to transmitted directions, (6, 6k)
+        Wh=hand_map(R_cw, p_cw),
+        Wh_inv=Wh_inv,
+        f_meas=f_meas,
+        F_meas_net=W @ f_meas,  # = W_SSH F_w, net wrench of the hands at O
+    )
+
+
+def _hand_accelerations(g: Gains, grasps: GraspSet, gt: _GraspTerms, meas: Measurement, Vdot_po_d: Array) -> Array:
+    """Eq. 12: the wrist accelerations (k, 6) that move the object with ``V̇_po = Vdot_po_d``."""
+    k, dtype = grasps.k, meas.V_obj.dtype
+    S = gt.S
+    V_h = meas.V_wrist.reshape(6 * k)
+    Wh_T_Vh = gt.Wh.T @ V_h  # hands' twists at the grasp frames
+    A_Id = -g.null_damping * (Wh_T_Vh - _object_twist_at_grasps(grasps, meas.V_obj))
+    N_S = jnp.eye(6 * k, dtype=dtype) - S @ S.T
+    Whdot_T_Vh = _hand_map_rate_times_twist(grasps, gt.R_cw, gt.p_cw, meas)
+    rhs = S @ (S.T @ (gt.W_full.T @ Vdot_po_d)) + N_S @ A_Id - Whdot_T_Vh
+    return (gt.Wh_inv.T @ rhs).reshape(k, 6)  # W_h⁻ᵀ [...]
+
+
+def _internal_pi(
+    g: Gains, N: Array, f_meas: Array, f_int_d: Array, state: ObjectState, dt
+) -> tuple[Array, Array, Array]:
+    """Internal-force PI (choice 6): returns the commanded internal components, the measured
+    internal part and the clamped integral."""
+    f_int_d = N @ f_int_d
+    f_int_meas = N @ f_meas
+    err = f_int_d - f_int_meas
+    integral = jnp.clip(state.int_integral + err * dt, -g.int_limit, g.int_limit)
+    return f_int_d + g.int_kp * err + g.int_ki * integral, f_int_meas, integral
+
+
+def _filtered(g: Gains, state: ObjectState, F_ext_raw: Array, dt) -> Array:
+    """Optional first-order low-pass (fext_filter_tau = 0: the raw estimate, as in the paper)."""
+    alpha = dt / (g.fext_filter_tau + dt)
+    return state.fext_filtered + alpha * (F_ext_raw - state.fext_filtered)
+
+
+def _impedance_module(g, obj, grasps, state, meas, cmd, dt, g_world):
+    """This paper's object module, eq. 11–15."""
+    k = grasps.k
     r = cmd.r_obj_contact
     R_po, p_po = meas.R_world_obj, meas.p_world_obj
     g_body = objects.gravity_body(R_po, g_world)
@@ -224,23 +325,13 @@ def object_module(
     delta = se3.pose_error(R_po, p_c, cmd.R_d, cmd.p_d)  # eq. 13
     F_imp = impedance_force(g, V_pc, delta, cmd)  # eq. 14
 
-    # Grasp maps at the measured hand poses (eq. 4, 6).
-    R_cw, p_cw = grasp_wrist_poses(grasps, meas)
-    S = jnp.asarray(grasps.S, dtype)
-    W = grasp_matrix(grasps)  # W_S, (6, d)
-    W_full = W @ S.T  # W S Sᵀ = W restricted to transmitted directions, (6, 6k)
-    Wh_inv = hand_map_inv(R_cw, p_cw)
-    f_meas = S.T @ Wh_inv @ meas.F_wrist.reshape(6 * k)  # transmitted components (d,)
-    F_meas_net = W @ f_meas  # = W_SSH F_w, net wrench of the hands at O
+    gt = _grasp_terms(grasps, meas)
 
     # External-force estimate, eq. 9: F_ext = I_O a + Q_O − F.
     I_O = objects.inertia_at_contact(obj, r)
     Q_O = objects.bias_at_contact(obj, r, V_pc, g_body)
     a_est = cmd.A_d if g.fext_mode == FEXT_COMMANDED else state.acc_prev
-    F_ext_raw = I_O @ a_est + Q_O - F_meas_net
-    # Optional first-order low-pass (fext_filter_tau = 0: the raw estimate, as in the paper).
-    alpha = dt / (g.fext_filter_tau + dt)
-    F_ext_hat = state.fext_filtered + alpha * (F_ext_raw - state.fext_filtered)
+    F_ext_hat = _filtered(g, state, I_O @ a_est + Q_O - gt.F_meas_net, dt)
 
     # Target impedance (11): E_ext = Ad_{g_oc}ᵀ F_ext − F_d (F_d taken to C's body axes).
     Ad_oc = objects.offset_adjoint(r)
@@ -252,25 +343,13 @@ def object_module(
     F_net_d = Q_O - F_ext_hat + I_O @ Vdot_pc_d
 
     # Load distribution and internal force (eq. 15, choices 5 and 6).
-    N = null_projector(W, g.q_weights)
-    f_int_d = N @ cmd.f_int_d
-    f_int_meas = N @ f_meas
-    err = f_int_d - f_int_meas
-    integral = jnp.clip(state.int_integral + err * dt, -g.int_limit, g.int_limit)
-    f_int_cmd = f_int_d + g.int_kp * err + g.int_ki * integral
-    f = weighted_pinv(W, g.q_weights) @ F_net_d + N @ f_int_cmd
-    Wh = hand_map(R_cw, p_cw)
-    F_wrist_d = (Wh @ S @ f).reshape(k, 6)
+    N = null_projector(gt.W, g.q_weights)
+    f_int_cmd, f_int_meas, integral = _internal_pi(g, N, gt.f_meas, cmd.f_int_d, state, dt)
+    f = weighted_pinv(gt.W, g.q_weights) @ F_net_d + N @ f_int_cmd
+    F_wrist_d = (gt.Wh @ gt.S @ f).reshape(k, 6)
 
     # Desired hand accelerations (eq. 12).
-    Vdot_po_d = Ad_oc @ Vdot_pc_d
-    V_h = meas.V_wrist.reshape(6 * k)
-    Wh_T_Vh = Wh.T @ V_h  # hands' twists at the grasp frames
-    A_Id = -g.null_damping * (Wh_T_Vh - _object_twist_at_grasps(grasps, meas.V_obj))
-    N_S = jnp.eye(6 * k, dtype=dtype) - S @ S.T
-    Whdot_T_Vh = _hand_map_rate_times_twist(grasps, R_cw, p_cw, meas)
-    rhs = S @ (S.T @ (W_full.T @ Vdot_po_d)) + N_S @ A_Id - Whdot_T_Vh
-    Vdot_wrist_d = (Wh_inv.T @ rhs).reshape(k, 6)  # W_h⁻ᵀ [...]
+    Vdot_wrist_d = _hand_accelerations(g, grasps, gt, meas, Ad_oc @ Vdot_pc_d)
 
     out = ObjectOutput(
         Vdot_wrist_d=Vdot_wrist_d,
@@ -280,10 +359,162 @@ def object_module(
         delta=delta,
         F_ext_hat=F_ext_hat,
         F_net_d=F_net_d,
-        f_meas=f_meas,
+        f_meas=gt.f_meas,
         f_int_meas=f_int_meas,
     )
     return out, ObjectState(int_integral=integral, acc_prev=Vdot_pc_d, fext_filtered=F_ext_hat)
+
+
+# ----------------------------------------------------------------------------- baselines
+
+
+def _without_distribution_and_contact_point(g: Gains, cmd: Command) -> tuple[Gains, Command]:
+    """``"no_distribution"`` (Schneider and Cannon style): the law with ``Q = I`` (a fixed
+    equal split, no dynamic load distribution) and without the contact point: the impedance,
+    the dynamics and the external-force estimate are all taken at the centre of mass.
+
+    The command of C becomes the command of O (``p_d − R_d r``, twist and acceleration moved
+    by ``Ad_{g_oc}``); the commanded environment wrench ``F_d`` is applied as if at O (its
+    moment about O, unknown without C, is dropped).
+    """
+    r = cmd.r_obj_contact
+    Ad_oc = objects.offset_adjoint(r)
+    cmd_o = cmd.replace(
+        p_d=cmd.p_d - cmd.R_d @ r,
+        V_d=Ad_oc @ cmd.V_d,
+        A_d=Ad_oc @ cmd.A_d,
+        r_obj_contact=jnp.zeros_like(r),
+    )
+    return g.replace(q_weights=jnp.ones_like(g.q_weights)), cmd_o
+
+
+def _gravity_wrench(obj: ObjectParams, g_body: Array) -> Array:
+    """``[−m g; 0]`` (6,), body axes at O: the wrench that holds the nominal object's weight."""
+    return jnp.concatenate([-obj.mass * g_body, jnp.zeros(3, g_body.dtype)])
+
+
+def _symmetric_module(g, obj, grasps, state, meas, cmd, dt, g_world):
+    """``"symmetric"`` (Uchiyama and Dauchez style): the hands follow the commanded object
+    motion (eq. 12 with ``V̇_po = Ad_{g_oc} V̇_cmd``, no feedback in the accelerations) and
+    push with a PD wrench on the pose error of C plus gravity compensation,
+
+        ``F_net = Ad_{g_oc}⁻ᵀ (K_p δ + K_v (V_cmd − V_pc) − F_d) + [−m g; 0]``,
+
+    split equally (Moore–Penrose, ``Q = I`` whatever ``q_weights``) with the same
+    internal-force PI. No object inertia or Coriolis term anywhere; the external-force
+    estimate (read by the task) is the static one, ``[−m g; 0] − W_SSH F_w``.
+    """
+    k = grasps.k
+    r = cmd.r_obj_contact
+    R_po, p_po = meas.R_world_obj, meas.p_world_obj
+    g_body = objects.gravity_body(R_po, g_world)
+    V_pc = objects.twist_at_contact(r, meas.V_obj)
+    delta = se3.pose_error(R_po, p_po + R_po @ r, cmd.R_d, cmd.p_d)
+    F_pd = g.kp * delta + g.kv * (cmd.V_d - V_pc)  # at C, body axes
+    gt = _grasp_terms(grasps, meas)
+    F_grav = _gravity_wrench(obj, g_body)
+    F_ext_hat = _filtered(g, state, F_grav - gt.F_meas_net, dt)
+    F_d_c = se3.block_diag_rot(R_po).T @ cmd.F_d
+    Ad_co_T = se3.adjoint_inv(jnp.eye(3, dtype=r.dtype), r).T  # wrench at C -> at O
+    F_net_d = Ad_co_T @ (F_pd - F_d_c) + F_grav
+    ones = jnp.ones_like(g.q_weights)
+    N = null_projector(gt.W, ones)
+    f_int_cmd, f_int_meas, integral = _internal_pi(g, N, gt.f_meas, cmd.f_int_d, state, dt)
+    f = weighted_pinv(gt.W, ones) @ F_net_d + N @ f_int_cmd
+    Vdot_wrist_d = _hand_accelerations(g, grasps, gt, meas, objects.offset_adjoint(r) @ cmd.A_d)
+    out = ObjectOutput(
+        Vdot_wrist_d=Vdot_wrist_d,
+        F_wrist_d=(gt.Wh @ gt.S @ f).reshape(k, 6),
+        Vdot_c_d=cmd.A_d,
+        F_imp=F_pd,
+        delta=delta,
+        F_ext_hat=F_ext_hat,
+        F_net_d=F_net_d,
+        f_meas=gt.f_meas,
+        f_int_meas=f_int_meas,
+    )
+    return out, ObjectState(int_integral=integral, acc_prev=cmd.A_d, fext_filtered=F_ext_hat)
+
+
+MASTER = 0  # the position-controlled arm of "master_slave"
+
+
+def master_gains(g: Gains) -> tuple[Array, Array]:
+    """The master's wrist PD per unit mass, (6,) each: ``K_p / m_d`` (1/s², the law's
+    bandwidth) and critical damping ``2 √(K_p / m_d)`` (1/s)."""
+    kp = g.kp / g.ideal_mass
+    return kp, 2.0 * jnp.sqrt(kp)
+
+
+def master_wrist_target(grasps: GraspSet, gt_R_cw: Array, gt_p_cw: Array, cmd: Command) -> tuple[Array, Array]:
+    """The master's desired wrist pose: ``g_pw = g_po^d g_oc₁ g_c₁w`` with ``g_po^d`` the
+    commanded pose of O (``(R_d, p_d − R_d r)``) and ``g_c₁w`` the measured grasp offset."""
+    R_po_d, p_po_d = cmd.R_d, cmd.p_d - cmd.R_d @ cmd.r_obj_contact
+    R_pc, p_pc = se3.compose(R_po_d, p_po_d, grasps.R_obj_grasp[MASTER], grasps.p_obj_grasp[MASTER])
+    return se3.compose(R_pc, p_pc, gt_R_cw[MASTER], gt_p_cw[MASTER])
+
+
+def _master_slave_module(g, obj, grasps, state, meas, cmd, dt, g_world):
+    """``"master_slave"``: arm 0 (the master) is position-controlled along its share of the
+    commanded object trajectory, the others (slaves) comply with a force loop.
+
+    * Feedforward, every arm: eq. 12 with the commanded object acceleration,
+      ``V̇_po = Ad_{g_oc} V̇_cmd``.
+    * Master: ``F_wd = 0`` and ``V̇_w = V̇_ff + K_p' δ_w + K_v' (V_w^d − V_w)``, with ``δ_w``
+      the pose error (eq. 13 form, wrist body axes) of its wrist against
+      :func:`master_wrist_target`, ``V_w^d`` the commanded object twist seen at its wrist
+      and the stiff PD of :func:`master_gains`. It carries whatever the slaves do not.
+    * Slaves: ``V̇_w = V̇_ff`` and a PI force loop on their transmitted components,
+      ``f = f_s + k_P (f_s − f_meas) + k_I ∫ (f_s − f_meas)`` (the law's ``int_kp``,
+      ``int_ki``, ``int_limit``), towards their load share ``f_s``: the Moore–Penrose
+      (equal) split over all arms of the static load ``[−m g; 0] − Ad_{g_oc}⁻ᵀ F_d``, the
+      share that makes the internal force zero when the master carries its own.
+    * The external-force estimate (read by the task) is eq. 9 with the commanded acceleration.
+    """
+    k = grasps.k
+    r = cmd.r_obj_contact
+    R_po, p_po = meas.R_world_obj, meas.p_world_obj
+    g_body = objects.gravity_body(R_po, g_world)
+    V_pc = objects.twist_at_contact(r, meas.V_obj)
+    delta = se3.pose_error(R_po, p_po + R_po @ r, cmd.R_d, cmd.p_d)
+    gt = _grasp_terms(grasps, meas)
+
+    I_O = objects.inertia_at_contact(obj, r)
+    Q_O = objects.bias_at_contact(obj, r, V_pc, g_body)
+    a_est = cmd.A_d if g.fext_mode == FEXT_COMMANDED else state.acc_prev
+    F_ext_hat = _filtered(g, state, I_O @ a_est + Q_O - gt.F_meas_net, dt)
+
+    Ad_oc = objects.offset_adjoint(r)
+    Vdot_ff = _hand_accelerations(g, grasps, gt, meas, Ad_oc @ cmd.A_d)
+    V_w_d = (gt.Wh_inv.T @ (gt.S @ (gt.S.T @ (gt.W_full.T @ (Ad_oc @ cmd.V_d))))).reshape(k, 6)
+    R_w_d, p_w_d = master_wrist_target(grasps, gt.R_cw, gt.p_cw, cmd)
+    delta_w = se3.pose_error(meas.R_world_wrist[MASTER], meas.p_world_wrist[MASTER], R_w_d, p_w_d)
+    kp_m, kv_m = master_gains(g)
+    Vdot_master = Vdot_ff[MASTER] + kp_m * delta_w + kv_m * (V_w_d[MASTER] - meas.V_wrist[MASTER])
+    Vdot_wrist_d = Vdot_ff.at[MASTER].set(Vdot_master)
+
+    F_d_c = se3.block_diag_rot(R_po).T @ cmd.F_d
+    Ad_co_T = se3.adjoint_inv(jnp.eye(3, dtype=r.dtype), r).T
+    F_load = _gravity_wrench(obj, g_body) - Ad_co_T @ F_d_c
+    ones = jnp.ones_like(g.q_weights)
+    f_share = weighted_pinv(gt.W, ones) @ F_load
+    slave = jnp.asarray(grasps.arm_of_component != MASTER, gt.f_meas.dtype)
+    err = slave * (f_share - gt.f_meas)
+    integral = jnp.clip(state.int_integral + err * dt, -g.int_limit, g.int_limit)
+    f = slave * (f_share + g.int_kp * err + g.int_ki * integral)
+    N = null_projector(gt.W, ones)
+    out = ObjectOutput(
+        Vdot_wrist_d=Vdot_wrist_d,
+        F_wrist_d=(gt.Wh @ gt.S @ f).reshape(k, 6),
+        Vdot_c_d=cmd.A_d,
+        F_imp=jnp.zeros(6, delta.dtype),
+        delta=delta,
+        F_ext_hat=F_ext_hat,
+        F_net_d=gt.W @ f,
+        f_meas=gt.f_meas,
+        f_int_meas=N @ gt.f_meas,
+    )
+    return out, ObjectState(int_integral=integral, acc_prev=cmd.A_d, fext_filtered=F_ext_hat)
 
 
 def _object_twist_at_grasps(grasps: GraspSet, V_obj: Array) -> Array:

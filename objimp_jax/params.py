@@ -8,6 +8,7 @@ elsewhere), with a one-line :class:`~objimp_jax.errors.ObjimpError` naming the f
 
 from __future__ import annotations
 
+import difflib
 from collections.abc import Sequence
 from typing import Any
 
@@ -24,6 +25,14 @@ from objimp_jax.grasp import GraspSet
 FEXT_COMMANDED = "commanded"
 FEXT_IDEAL = "ideal"
 FEXT_MODES = (FEXT_COMMANDED, FEXT_IDEAL)
+
+# Which object module runs (objimp_jax.law): this paper's law, or one of the baselines it
+# argues against, each in the same closed loop (same arm module, eq. 16).
+VARIANT_LAW = "object_impedance"
+VARIANT_SYMMETRIC = "symmetric"
+VARIANT_MASTER_SLAVE = "master_slave"
+VARIANT_NO_DISTRIBUTION = "no_distribution"
+VARIANTS = (VARIANT_LAW, VARIANT_SYMMETRIC, VARIANT_MASTER_SLAVE, VARIANT_NO_DISTRIBUTION)
 
 
 @pytree_dataclass
@@ -49,6 +58,9 @@ class Gains:
         external-force estimate (0: no filter, the paper's law).
       fext_mode: static, ``"commanded"`` or ``"ideal"``: the acceleration used in the
         external-force estimate (eq. 9).
+      variant: static, the object module: ``"object_impedance"`` (this paper's law, the
+        default) or a baseline, ``"symmetric"``, ``"master_slave"``, ``"no_distribution"``
+        (see :mod:`objimp_jax.law`). Static, so each variant compiles once.
     """
 
     kp: Array
@@ -64,6 +76,16 @@ class Gains:
     sigma_threshold: Array
     fext_filter_tau: Array
     fext_mode: str = static_field(default=FEXT_IDEAL)
+    variant: str = static_field(default=VARIANT_LAW)
+
+
+def check_variant(variant: Any) -> str:
+    """``variant`` if it names a known object module, else a one-line ``ObjimpError``."""
+    if not isinstance(variant, str) or variant not in VARIANTS:
+        close = difflib.get_close_matches(str(variant), VARIANTS, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ObjimpError(f"variant: unknown {variant!r}{hint}; known: {', '.join(VARIANTS)}")
+    return variant
 
 
 def _six(name: str, value: Any, dtype: Any) -> Array:
@@ -117,6 +139,7 @@ def make_gains(
     sigma_threshold: float = 0.02,
     fext_filter_tau: float = 0.0,
     fext_mode: str = FEXT_IDEAL,
+    variant: str = VARIANT_LAW,
     dtype: Any = jnp.float32,
 ) -> Gains:
     """Build validated gains for a grasp set; defaults are the paper's experiment 1.
@@ -124,14 +147,16 @@ def make_gains(
     ``kp``/``kv`` take a number, ``[translation, rotation]`` or 6 per-axis values;
     ``q_weights`` a number, one per arm, 6 per grasp axis or ``d`` per component;
     ``int_kp``/``int_ki``/``int_limit`` a number, 6 per grasp axis or ``d`` per component;
-    ``ideal_inertia`` 3 principal moments or a 3×3 matrix.
+    ``ideal_inertia`` 3 principal moments or a 3×3 matrix; ``variant`` one of
+    :data:`VARIANTS`.
 
     Raises:
       ObjimpError: a non-positive stiffness, damping, weight, mass or inertia, a negative
-        PI gain, a wrong shape or a NaN, naming the field.
+        PI gain, a wrong shape or a NaN, naming the field; an unknown variant.
     """
     if fext_mode not in FEXT_MODES:
         raise ObjimpError(f"fext_mode: expected one of {', '.join(FEXT_MODES)}, got {fext_mode!r}")
+    check_variant(variant)
     I_d = np.asarray(ideal_inertia, dtype=float)
     if I_d.shape == (3,):
         I_d = np.diag(I_d)
@@ -151,6 +176,7 @@ def make_gains(
         sigma_threshold=jnp.asarray(sigma_threshold, dtype),
         fext_filter_tau=jnp.asarray(fext_filter_tau, dtype),
         fext_mode=fext_mode,
+        variant=variant,
     )
     validate_gains(g, grasps)
     return g
@@ -192,3 +218,4 @@ def validate_gains(g: Gains, grasps: GraspSet) -> None:
             raise ObjimpError(f"{name}: must be symmetric positive definite")
     if g.fext_mode not in FEXT_MODES:
         raise ObjimpError(f"fext_mode: expected one of {', '.join(FEXT_MODES)}, got {g.fext_mode!r}")
+    check_variant(g.variant)

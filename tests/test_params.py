@@ -72,3 +72,26 @@ def test_gains_are_a_pytree_with_static_mode():
     assert jax.tree_util.tree_unflatten(tree, leaves).fext_mode == "commanded"
     doubled = jax.tree_util.tree_map(lambda x: 2 * x, g)
     np.testing.assert_allclose(doubled.kp, 2 * g.kp)
+
+
+@pytest.mark.parametrize("bad", ["symetric", "pid", 3])
+def test_unknown_variant_is_one_line_naming_the_known_ones(bad):
+    with pytest.raises(ObjimpError) as e:
+        params.make_gains(BAR, variant=bad)
+    msg = str(e.value)
+    assert msg.startswith("variant:") and "\n" not in msg
+    assert all(v in msg for v in params.VARIANTS)
+    if bad == "symetric":
+        assert "did you mean 'symmetric'" in msg
+    with pytest.raises(ObjimpError, match="variant"):
+        params.validate_gains(params.make_gains(BAR).replace(variant=str(bad)), BAR)
+
+
+def test_variant_is_static_and_changes_the_tree_not_the_leaves():
+    a, b = params.make_gains(BAR), params.make_gains(BAR, variant="master_slave")
+    assert a.variant == params.VARIANT_LAW and b.variant == "master_slave"
+    la, ta = jax.tree_util.tree_flatten(a)
+    lb, tb = jax.tree_util.tree_flatten(b)
+    assert ta != tb and len(la) == len(lb)
+    for x, y in zip(la, lb, strict=True):
+        np.testing.assert_array_equal(x, y)

@@ -1,0 +1,256 @@
+"""The baseline object modules (``Gains.variant``): each obeys its definition, the law is
+unchanged, and each holds the bar in the closed loop."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from experiments import paper
+from objimp_jax import grasp, law, metrics, objects, params, plant, rollout, se3
+
+G_WORLD = jnp.array([0.0, 0.0, -9.81])
+OBJ = objects.ObjectParams(mass=jnp.asarray(0.5), inertia=jnp.diag(jnp.array([0.04, 0.001, 0.04])))
+DT = 0.0022
+I3 = np.eye(3)
+BAR = grasp.make_grasp_set(("rigid", "rigid"), np.stack([I3, I3]), np.array([[0, -0.49, 0], [0, 0.49, 0]]))
+
+
+def _rot(rng, scale=1.0):
+    return se3.so3_exp(jnp.asarray(rng.normal(size=3) * scale))
+
+
+def _measurement(rng, gs=BAR, F_grasp=None):
+    """Object and wrists moving rigidly together; wrist wrenches from grasp components."""
+    R_po, p_po = _rot(rng), jnp.asarray(rng.normal(size=3))
+    V_o = jnp.asarray(rng.normal(size=6))
+    R_cw = jnp.stack([_rot(rng, 0.5) for _ in range(gs.k)])
+    p_cw = jnp.asarray(rng.normal(size=(gs.k, 3)) * 0.1)
+    Wh = grasp.hand_map(R_cw, p_cw)
+    ads = jax.vmap(se3.adjoint_inv)(gs.R_obj_grasp, gs.p_obj_grasp)
+    V_h = jnp.linalg.solve(Wh.T, jnp.einsum("kij,j->ki", ads, V_o).reshape(-1)).reshape(gs.k, 6)
+    R_pw, p_pw = jax.vmap(lambda R_oc, p_oc, R, p: se3.compose(*se3.compose(R_po, p_po, R_oc, p_oc), R, p))(
+        gs.R_obj_grasp, gs.p_obj_grasp, R_cw, p_cw
+    )
+    f = jnp.asarray(rng.normal(size=gs.d)) if F_grasp is None else F_grasp
+    F_w = (Wh @ jnp.asarray(gs.S) @ f).reshape(gs.k, 6)
+    meas = law.Measurement(
+        R_world_obj=R_po, p_world_obj=p_po, V_obj=V_o, R_world_wrist=R_pw, p_world_wrist=p_pw, V_wrist=V_h, F_wrist=F_w
+    )
+    return meas, Wh
+
+
+def _command(rng, meas, r=None, gs=BAR):
+    r = jnp.zeros(3) if r is None else jnp.asarray(r)
+    return law.Command(
+        R_d=meas.R_world_obj @ _rot(rng, 0.02),
+        p_d=meas.p_world_obj + meas.R_world_obj @ r + jnp.asarray(rng.normal(size=3) * 0.01),
+        V_d=jnp.asarray(rng.normal(size=6)),
+        A_d=jnp.asarray(rng.normal(size=6)),
+        F_d=jnp.asarray(rng.normal(size=6)),
+        f_int_d=jnp.asarray(rng.normal(size=gs.d)),
+        r_obj_contact=r,
+    )
+
+
+def _state(rng, gs=BAR):
+    return law.ObjectState(
+        int_integral=jnp.asarray(rng.normal(size=gs.d) * 0.1),
+        acc_prev=jnp.asarray(rng.normal(size=6)),
+        fext_filtered=jnp.zeros(6),
+    )
+
+
+def _run(variant, meas, cmd, state, obj=OBJ, **gains):
+    g = params.make_gains(BAR, dtype=jnp.float64, variant=variant, **gains)
+    return law.object_module(g, obj, BAR, state, meas, cmd, DT, G_WORLD)
+
+
+def _close(a, b, tol=1e-9):
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=tol, atol=tol)
+
+
+# --- the default is this law, unchanged ---------------------------------------------------
+
+
+def test_default_variant_is_the_law_and_no_distribution_reduces_to_it_at_the_centre():
+    rng = np.random.default_rng(0)
+    meas, _ = _measurement(rng)
+    cmd, st = _command(rng, meas), _state(rng)
+    assert params.make_gains(BAR).variant == params.VARIANT_LAW
+    default, _ = law.object_module(params.make_gains(BAR, dtype=jnp.float64), OBJ, BAR, st, meas, cmd, DT, G_WORLD)
+    named, _ = _run("object_impedance", meas, cmd, st)
+    nodist, _ = _run("no_distribution", meas, cmd, st)
+    for f in dataclasses.fields(default):
+        _close(getattr(default, f.name), getattr(named, f.name), 0)
+        # With C at the centre of mass and Q = I, Schneider–Cannon is this law exactly.
+        _close(getattr(default, f.name), getattr(nodist, f.name))
+    # ... and the law keeps its eq. 15 split: the hands apply exactly the net wrench.
+    R_cw, p_cw = law.grasp_wrist_poses(BAR, meas)
+    W_SSH = grasp.wrist_to_net_map(BAR, R_cw, p_cw)
+    _close(W_SSH @ default.F_wrist_d.reshape(-1), default.F_net_d, 1e-8)
+
+
+# --- symmetric ----------------------------------------------------------------------------
+
+
+def test_symmetric_net_wrench_ignores_the_object_model_but_its_weight():
+    rng = np.random.default_rng(1)
+    meas, _ = _measurement(rng)
+    cmd, st = _command(rng, meas), _state(rng)
+    a, _ = _run("symmetric", meas, cmd, st)
+    other_inertia = objects.ObjectParams(mass=OBJ.mass, inertia=jnp.diag(jnp.array([1.0, 2.0, 3.0])))
+    b, _ = _run("symmetric", meas, cmd, st, obj=other_inertia)
+    for name in ("F_net_d", "F_wrist_d", "Vdot_wrist_d"):
+        _close(getattr(a, name), getattr(b, name))
+    heavier = objects.ObjectParams(mass=OBJ.mass + 2.0, inertia=OBJ.inertia)
+    c, _ = _run("symmetric", meas, cmd, st, obj=heavier)
+    g_body = meas.R_world_obj.T @ G_WORLD
+    _close(c.F_net_d - a.F_net_d, jnp.concatenate([-2.0 * g_body, jnp.zeros(3)]))
+    # No inertia feed-forward: the commanded acceleration moves the hands, not the wrench.
+    d, _ = _run("symmetric", meas, cmd.replace(A_d=cmd.A_d + 5.0), st)
+    _close(d.F_net_d, a.F_net_d)
+    assert np.abs(np.asarray(d.Vdot_wrist_d - a.Vdot_wrist_d)).max() > 1.0
+    # The law does feed the object's inertia forward (so this test can tell them apart).
+    e1, _ = _run("object_impedance", meas, cmd, st)
+    e2, _ = _run("object_impedance", meas, cmd.replace(A_d=cmd.A_d + 5.0), st)
+    assert np.abs(np.asarray(e2.F_net_d - e1.F_net_d)).max() > 1.0
+
+
+def test_symmetric_wrench_is_the_pd_plus_gravity_split_equally():
+    rng = np.random.default_rng(2)
+    meas, _ = _measurement(rng)
+    cmd, st = _command(rng, meas), _state(rng)
+    g = params.make_gains(BAR, dtype=jnp.float64)
+    out, _ = _run("symmetric", meas, cmd, st)
+    R = meas.R_world_obj
+    delta = se3.pose_error(R, meas.p_world_obj, cmd.R_d, cmd.p_d)
+    g_body = R.T @ G_WORLD
+    F_d_body = se3.block_diag_rot(R).T @ cmd.F_d
+    expect = (
+        g.kp * delta + g.kv * (cmd.V_d - meas.V_obj) - F_d_body + jnp.concatenate([-OBJ.mass * g_body, jnp.zeros(3)])
+    )
+    _close(out.F_net_d, expect)
+    # Equal (Moore–Penrose) split whatever q_weights; the hands apply exactly F_net_d.
+    skew, _ = _run("symmetric", meas, cmd, st, q_weights=(1.0, 5.0))
+    _close(skew.F_wrist_d, out.F_wrist_d)
+    R_cw, p_cw = law.grasp_wrist_poses(BAR, meas)
+    _close(grasp.wrist_to_net_map(BAR, R_cw, p_cw) @ out.F_wrist_d.reshape(-1), out.F_net_d, 1e-8)
+    law_q1, _ = _run("object_impedance", meas, cmd, st)
+    law_q5, _ = _run("object_impedance", meas, cmd, st, q_weights=(1.0, 5.0))
+    assert np.abs(np.asarray(law_q5.F_wrist_d - law_q1.F_wrist_d)).max() > 1e-3
+
+
+# --- no_distribution ----------------------------------------------------------------------
+
+
+def test_no_distribution_ignores_the_contact_point_and_q():
+    rng = np.random.default_rng(3)
+    meas, _ = _measurement(rng)
+    st = _state(rng)
+    base = _command(rng, meas)  # a command of the centre of mass (r = 0)
+
+    def at(r):
+        """The same target of O, written as a command of C at r."""
+        r = jnp.asarray(r)
+        Ad_co = se3.adjoint_inv(jnp.eye(3), r)
+        return base.replace(p_d=base.p_d + base.R_d @ r, V_d=Ad_co @ base.V_d, A_d=Ad_co @ base.A_d, r_obj_contact=r)
+
+    c1, c2 = at([0.0, 0.0, -0.05]), at([0.1, 0.3, 0.02])
+    a, _ = _run("no_distribution", meas, c1, st)
+    b, _ = _run("no_distribution", meas, c2, st, q_weights=(1.0, 4.0))
+    for name in ("F_wrist_d", "Vdot_wrist_d", "F_net_d", "F_ext_hat"):
+        _close(getattr(a, name), getattr(b, name))
+    la, _ = _run("object_impedance", meas, c1, st)
+    lb, _ = _run("object_impedance", meas, c2, st)
+    assert np.abs(np.asarray(la.F_wrist_d - lb.F_wrist_d)).max() > 1e-3  # the law does use C
+
+
+# --- master_slave -------------------------------------------------------------------------
+
+
+def test_master_is_position_controlled_with_no_force_term():
+    rng = np.random.default_rng(4)
+    meas, _ = _measurement(rng)
+    cmd, st = _command(rng, meas, r=[0.0, 0.1, -0.02]), _state(rng)
+    out, _ = _run("master_slave", meas, cmd, st)
+    _close(out.F_wrist_d[0], jnp.zeros(6), 0)
+    # The master's acceleration: feed-forward of the commanded object acceleration (what the
+    # symmetric module asks of every hand) plus a PD on its own wrist pose.
+    ff, _ = _run("symmetric", meas, cmd, st)
+    g = params.make_gains(BAR, dtype=jnp.float64)
+    kp = g.kp / g.ideal_mass
+    kv = 2.0 * jnp.sqrt(kp)
+    R_po, p_po = meas.R_world_obj, meas.p_world_obj
+    R_pw, p_pw = meas.R_world_wrist[0], meas.p_world_wrist[0]
+    R_ow, p_ow = se3.compose(*se3.inverse(R_po, p_po), R_pw, p_pw)  # wrist on the object (rigid)
+    r = cmd.r_obj_contact
+    R_w_d, p_w_d = se3.compose(cmd.R_d, cmd.p_d - cmd.R_d @ r, R_ow, p_ow)
+    V_o_d = se3.adjoint(jnp.eye(3), r) @ cmd.V_d
+    V_w_d = se3.adjoint_inv(R_ow, p_ow) @ V_o_d
+    expect = ff.Vdot_wrist_d[0] + kp * se3.pose_error(R_pw, p_pw, R_w_d, p_w_d) + kv * (V_w_d - meas.V_wrist[0])
+    _close(out.Vdot_wrist_d[0], expect, 1e-8)
+    _close(out.Vdot_wrist_d[1], ff.Vdot_wrist_d[1])  # the slave: feed-forward only
+
+
+def test_slave_force_loop_drives_its_wrench_to_the_equal_share():
+    rng = np.random.default_rng(5)
+    meas, _ = _measurement(rng)
+    cmd = _command(rng, meas)
+    R = meas.R_world_obj
+    F_load = jnp.concatenate([-OBJ.mass * (R.T @ G_WORLD), jnp.zeros(3)]) - se3.block_diag_rot(R).T @ cmd.F_d
+    f_share = grasp.weighted_pinv(grasp.grasp_matrix(BAR), jnp.ones(12)) @ F_load
+    zero = law.init_object_state(BAR, jnp.float64)
+    # Measured wrench at the share: the slave is asked for exactly its share, the integral stays.
+    meas_at, _ = _measurement(np.random.default_rng(5), F_grasp=f_share)
+    out, st = _run("master_slave", meas_at, cmd, zero)
+    _close(out.F_wrist_d[1], meas_at.F_wrist[1], 1e-8)
+    _close(st.int_integral, jnp.zeros(12), 1e-10)
+    # Measured below the share: the PI asks for more, in proportion to the error.
+    meas_lo, Wh = _measurement(np.random.default_rng(5), F_grasp=0.5 * f_share)
+    g = params.make_gains(BAR, dtype=jnp.float64)
+    out_lo, st_lo = _run("master_slave", meas_lo, cmd, zero)
+    err = (0.5 * f_share)[6:]
+    expect = f_share[6:] + g.int_kp[6:] * err + g.int_ki[6:] * err * DT
+    f_cmd = (jnp.linalg.solve(Wh, out_lo.F_wrist_d.reshape(-1)))[6:]
+    _close(f_cmd, expect, 1e-8)
+    _close(st_lo.int_integral[:6], jnp.zeros(6), 0)  # the master has no force loop
+
+
+# --- closed loop ------------------------------------------------------------------------------
+
+SHORT = dataclasses.replace(
+    paper.get("fig4"), name="fig4-short", duration=0.15, move=dict(dp=(0.0, 0.0, -0.01), angle=0.0, t0=0.02, T=0.1)
+)
+
+
+@pytest.fixture(scope="module")
+def short_setup():
+    scene = plant.load_scene(SHORT.scene, coulomb_scale=0.0)
+    timing = paper.timing_for(SHORT)
+    n = round(SHORT.duration / (timing.arm_every * scene.dt))
+    return scene, timing, n, paper.build_task(SHORT, scene, jnp.float64)
+
+
+@pytest.mark.parametrize("variant", ["symmetric", "master_slave", "no_distribution"])
+def test_each_variant_holds_the_bar(short_setup, variant):
+    scene, timing, n, task = short_setup
+    ctrl = rollout.nominal_controller(
+        scene, paper.make_gains(SHORT, scene, jnp.float64, variant=variant), timing, jnp.float64
+    )
+    out = rollout.run_c(scene, ctrl, task, timing, n)
+    m = metrics.free_motion_metrics(out.records)
+    rec = out.records
+    assert not bool(out.diverged)
+    assert np.all(np.isfinite(np.asarray(rec.obj_pos)))
+    # The bar went down the centimetre it was told to, and stayed within 2 mm of the command.
+    assert float(rec.obj_pos[0, 2] - rec.obj_pos[-1, 2]) > 0.009
+    assert np.max(np.asarray(m["pos_err_max_m"])) < 2e-3
+    # ... held by both hands: together they carry its weight (the bar is not dropped or thrown).
+    f_up = np.asarray(rec.grasp_wrench_w[-1, :, 2]).sum()
+    assert abs(f_up - float(scene.obj_params.mass) * 9.81) < 1.0
+    assert np.max(np.asarray(m["int_force_max_N"])) < 5.0
