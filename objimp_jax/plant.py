@@ -6,8 +6,10 @@ Scene conventions (see ``scenes/README.md``): each arm ``<prefix>`` has joints
 a wrist force/torque site ``<prefix>ft`` with sensors ``<prefix>ft_force`` and
 ``<prefix>ft_torque``; the object is the body ``bar`` on the free joint ``bar_free`` with a
 site ``grasp_<name>`` per arm; a weld equality between the object and the arm makes a rigid
-grasp, a connect equality a point contact with friction. An optional scale carries a force
-sensor ``scale_force``.
+grasp, a connect equality a point contact with friction, and a connect equality between
+the arm and a slider (a body on the object with two slide joints, free in the contact
+plane) a frictionless point contact (equalities by body or by site). An optional scale
+carries a force sensor ``scale_force``.
 
 All ids are resolved here, once, as Python ints and numpy arrays.
 """
@@ -106,8 +108,40 @@ def _arm_prefixes(m: mujoco.MjModel) -> list[str]:
     return [n[:-2] for n in names if n == "ft" or n.endswith("_ft")]
 
 
-def _grasp_kind(m: mujoco.MjModel, obj_body: int, arm_root: int) -> str:
-    """Rigid (weld) or point contact with friction (connect), from the equality joining them."""
+def _eq_bodies(m: mujoco.MjModel, e: int) -> tuple[int, int]:
+    """The two bodies an equality joins (site semantics: the sites' bodies)."""
+    a, b = int(m.eq_obj1id[e]), int(m.eq_obj2id[e])
+    if m.eq_objtype[e] == mujoco.mjtObj.mjOBJ_SITE:
+        return int(m.site_bodyid[a]), int(m.site_bodyid[b])
+    return a, b
+
+
+def _joints_to(m: mujoco.MjModel, body: int, ancestor: int) -> list[int] | None:
+    """The joints between ``ancestor`` and its descendant ``body``, or None if not one."""
+    joints = []
+    while body != ancestor:
+        if body <= 0:
+            return None
+        adr, n = int(m.body_jntadr[body]), int(m.body_jntnum[body])
+        joints += list(range(adr, adr + n))
+        body = int(m.body_parentid[body])
+    return joints
+
+
+def _grasp_kind(m: mujoco.MjModel, obj_body: int, arm_root: int, T_w_obj: np.ndarray, d: mujoco.MjData):
+    """The grasp type of one arm, from the equality joining it to the object.
+
+    * a weld between the object and the arm: rigid;
+    * a connect between the object and the arm: point contact with friction;
+    * a connect between the arm and a *slider*, a body on the object that moves relative to
+      it by exactly two slide joints: frictionless point contact, transmitting only the
+      force along the normal of the plane the two axes span. The normal is oriented from
+      the slider towards the object's centre of mass (the direction the hand pushes in).
+
+    Returns:
+      ``(kind, normal)``: the normal (3,) in the object frame for a frictionless contact,
+      else None.
+    """
 
     def in_arm(b: int) -> bool:
         while b > 0:
@@ -117,12 +151,35 @@ def _grasp_kind(m: mujoco.MjModel, obj_body: int, arm_root: int) -> str:
         return False
 
     for e in range(m.neq):
-        a, b = int(m.eq_obj1id[e]), int(m.eq_obj2id[e])
-        if obj_body in (a, b) and in_arm(b if a == obj_body else a):
-            if m.eq_type[e] == mujoco.mjtEq.mjEQ_WELD:
-                return grasp.RIGID
-            if m.eq_type[e] == mujoco.mjtEq.mjEQ_CONNECT:
-                return grasp.POINT
+        a, b = _eq_bodies(m, e)
+        if in_arm(a) == in_arm(b):
+            continue
+        other = b if in_arm(a) else a
+        joints = _joints_to(m, other, obj_body)
+        if joints is None:
+            continue
+        eq_type = m.eq_type[e]
+        if not joints:
+            if eq_type == mujoco.mjtEq.mjEQ_WELD:
+                return grasp.RIGID, None
+            if eq_type == mujoco.mjtEq.mjEQ_CONNECT:
+                return grasp.POINT, None
+            continue
+        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, other)
+        slides = [j for j in joints if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE]
+        if eq_type != mujoco.mjtEq.mjEQ_CONNECT or len(joints) != 2 or len(slides) != 2:
+            raise ObjimpError(
+                f"body {name!r} joins an arm to the object: a frictionless contact needs a connect "
+                "equality to a body on the object with exactly two slide joints"
+            )
+        # Joint axes in the world at home, then in the object frame.
+        axes = [T_w_obj[:3, :3].T @ d.xaxis[j] for j in slides]
+        n = np.cross(*axes)
+        if np.linalg.norm(n) < 1e-6:
+            raise ObjimpError(f"body {name!r}: the two slide joints of a frictionless contact are parallel")
+        n /= np.linalg.norm(n)
+        to_com = -(np.linalg.inv(T_w_obj) @ np.append(d.xpos[other], 1.0))[:3]
+        return grasp.FRICTIONLESS, n if n @ to_com >= 0 else -n
     raise ObjimpError("scene has an arm with no weld or connect equality to the object")
 
 
@@ -161,7 +218,7 @@ def scene_from_model(name: str, m: mujoco.MjModel) -> Scene:
     mujoco.mj_forward(m, d)
     T_w_obj = _pose(d.xpos[obj_body], d.xmat[obj_body])
 
-    arms, params, kinds, R_og, p_og = [], [], [], [], []
+    arms, params, kinds, normals, R_og, p_og = [], [], [], [], [], []
     for prefix in prefixes:
         jids = [_id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{prefix}j{j}") for j in range(1, 7)]
         acts = [_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{prefix}m{j}") for j in range(1, 7)]
@@ -174,7 +231,7 @@ def scene_from_model(name: str, m: mujoco.MjModel) -> Scene:
         ts = _id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{prefix}ft_torque")
         base = _id(m, mujoco.mjtObj.mjOBJ_BODY, f"{prefix}base")
         link6 = _id(m, mujoco.mjtObj.mjOBJ_BODY, f"{prefix}link6")
-        kind = _grasp_kind(m, obj_body, base)
+        kind, normal_obj = _grasp_kind(m, obj_body, base, T_w_obj, d)
         arms.append(
             ArmIds(
                 prefix=prefix,
@@ -199,9 +256,11 @@ def scene_from_model(name: str, m: mujoco.MjModel) -> Scene:
         params.append(nominal)
         T_o_g = np.linalg.inv(T_w_obj) @ _pose(d.site_xpos[gsite], d.site_xmat[gsite])
         kinds.append(kind)
+        # grasp.selection_matrix wants the normal in the grasp frame.
+        normals.append(None if normal_obj is None else tuple(T_o_g[:3, :3].T @ normal_obj))
         R_og.append(T_o_g[:3, :3])
         p_og.append(T_o_g[:3, 3])
-    grasps = grasp.make_grasp_set(kinds, np.stack(R_og), np.stack(p_og))
+    grasps = grasp.make_grasp_set(kinds, np.stack(R_og), np.stack(p_og), normals)
     obj = ObjectParams(
         mass=jnp.asarray(float(m.body_mass[obj_body])), inertia=jnp.asarray(np.diag(m.body_inertia[obj_body]))
     )

@@ -6,6 +6,8 @@ of the chosen placement and the numbers that go into the XML (grasp-site quatern
 ``home`` key). ``python -m scenes._placement --wide`` also runs the wider random search in
 which the hand's orientation is free (seeds 0 and 1; slow, about ten minutes); its best
 has the hand pointing straight down, which is why the grid search fixes that.
+``python -m scenes._placement --triple`` prints the three-arm placement of
+``_triple_arms.xml`` (the same search for a plate of radius 0.35 m, and the chosen one).
 
 Geometry (see ``scenes/README.md``): the left base is at (0, −b, 0) with yaw +90° (its x0
 points along +Y), the right base at (0, +b, 0) with yaw −90°. The bar lies along world Y,
@@ -70,10 +72,14 @@ def hand_down(psi: float) -> np.ndarray:
     return _rotz(psi) @ _rotx(np.pi)
 
 
-def task_targets(b: float, h: float, R_w_ft: np.ndarray) -> list[np.ndarray]:
-    """T_base_6 of the left arm over the task grid (dz outer, θ inner), 4×4 each."""
+def task_targets(b: float, h: float, R_w_ft: np.ndarray, half_length: float = HALF_LENGTH) -> list[np.ndarray]:
+    """T_base_6 of the left arm over the task grid (dz outer, θ inner), 4×4 each.
+
+    ``half_length``: distance of the grasp point from the object's centre (m), the bar's
+    half-length or the plate's radius.
+    """
     T_w_base = _pose(_rotz(np.pi / 2), [0.0, -b, 0.0])
-    T_bar_grasp = _pose(R_w_ft, [0.0, -HALF_LENGTH, 0.0])  # bar frame = world at start
+    T_bar_grasp = _pose(R_w_ft, [0.0, -half_length, 0.0])  # bar frame = world at start
     T_ft_6 = _pose(np.eye(3), [0.0, 0.0, -FLANGE])
     T_base_w = np.linalg.inv(T_w_base)
     return [T_base_w @ _pose(_rotz(th), [0.0, 0.0, h + dz]) @ T_bar_grasp @ T_ft_6 for dz in DZ for th in THETA]
@@ -88,12 +94,12 @@ def _wrap_into_limits(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarr
     return out
 
 
-def evaluate(puma, b: float, h: float, R_w_ft: np.ndarray, branches=BRANCHES):
+def evaluate(puma, b: float, h: float, R_w_ft: np.ndarray, branches=BRANCHES, half_length: float = HALF_LENGTH):
     """Best IK branch over the task: (score, branch, min σ, min d_lim rad, q (N, 6)) or None."""
     from spatialmath import SE3
 
     lo, hi = puma.qlim
-    targets = task_targets(b, h, R_w_ft)
+    targets = task_targets(b, h, R_w_ft, half_length)
     best = None
     for branch in branches:
         qs = []
@@ -112,17 +118,17 @@ def evaluate(puma, b: float, h: float, R_w_ft: np.ndarray, branches=BRANCHES):
     return best
 
 
-def psi_for_q6_zero(puma, b: float, h: float, branch: str) -> float:
+def psi_for_q6_zero(puma, b: float, h: float, branch: str, half_length: float = HALF_LENGTH) -> float:
     """Hand yaw that puts q6 = 0 at home (yaw about z6 moves q6 only, one for one)."""
     psi = 0.0
     for _ in range(3):
-        q6 = evaluate(puma, b, h, hand_down(psi), (branch,))[4][3][5]  # index 3: dz=0, θ=0
-        q6b = evaluate(puma, b, h, hand_down(psi + 1e-3), (branch,))[4][3][5]
+        q6 = evaluate(puma, b, h, hand_down(psi), (branch,), half_length)[4][3][5]  # index 3: dz=0, θ=0
+        q6b = evaluate(puma, b, h, hand_down(psi + 1e-3), (branch,), half_length)[4][3][5]
         psi -= q6 * 1e-3 / (q6b - q6)
     return psi
 
 
-def grid_search(puma):
+def grid_search(puma, half_length: float = HALF_LENGTH):
     """Hand pointing down. Coarse grid b ∈ [0.90, 1.30], h ∈ [0.30, 0.90] (5 cm, all IK
     branches), then a fine grid (5 mm in b, 1 cm in h) around the best, its branch only.
 
@@ -133,14 +139,14 @@ def grid_search(puma):
     coarse = None
     for b in np.arange(0.90, 1.3001, 0.05):
         for h in np.arange(0.30, 0.9001, 0.05):
-            e = evaluate(puma, b, h, R)
+            e = evaluate(puma, b, h, R, half_length=half_length)
             if e is not None and (coarse is None or e[0] > coarse[0]):
                 coarse = (e[0], b, h, e[1])
     _, b0, h0, branch = coarse
     best = coarse
     for b in np.round(b0 + np.arange(-0.05, 0.0501, 0.005), 3):
         for h in np.round(h0 + np.arange(-0.08, 0.0801, 0.01), 2):
-            e = evaluate(puma, b, h, R, (branch,))
+            e = evaluate(puma, b, h, R, (branch,), half_length)
             if e is not None and e[0] > best[0]:
                 best = (e[0], b, h, branch)
     return best
@@ -173,6 +179,36 @@ def wide_search(puma, n: int = 400, seed: int = 0):
     return sorted(results, key=lambda s: -s[0])
 
 
+# The three-arm scenes (_triple_arms.xml): a plate of this radius, grasped on the rim at
+# azimuths -90, 30 and 150 deg, each arm placed as the dual scenes' left arm turned about Z.
+TRIPLE_RADIUS = 0.35
+TRIPLE_AZIMUTHS_DEG = (-90.0, 30.0, 150.0)
+
+
+def triple(puma) -> None:
+    """Print the three-arm placement: the grid optimum for the plate's radius, and the
+    margins and XML numbers of the chosen one (each arm at the dual arm's distance from its
+    grasp point, b = radius + 0.595 m, h = 0.70 m, so all keep the dual home angles)."""
+    rho = TRIPLE_RADIUS
+    score, b, h, branch = grid_search(puma, half_length=rho)
+    print(f"triple grid optimum (radius {rho} m): b = {b:.3f} m, h = {h:.3f} m, branch {branch}, score {score:.4f}")
+    b, h, branch = rho + CHOSEN_B - HALF_LENGTH, CHOSEN_H, CHOSEN_BRANCH
+    psi = psi_for_q6_zero(puma, b, h, branch, rho)
+    score, branch, sigma, dlim, qs = evaluate(puma, b, h, hand_down(psi), (branch,), rho)
+    print(f"triple chosen: base radius b = {b:.3f} m, h = {h} m, psi = {np.degrees(psi):.6f} deg")
+    print(f"  score {score:.4f}: min sigma {sigma:.4f}, min distance to limits {np.degrees(dlim):.2f} deg")
+    print(f"  q5 range over the task (deg): {np.degrees(qs[:, 4].min()):.1f} ... {np.degrees(qs[:, 4].max()):.1f}")
+    print(f"  home q (deg): {np.round(np.degrees(qs[3]), 4)}")
+    for name, az in zip("abc", TRIPLE_AZIMUTHS_DEG, strict=True):
+        f = np.radians(az)
+        R = _rotz(f + np.pi / 2) @ hand_down(psi)  # the left arm sits at azimuth -90 deg
+        print(
+            f"  arm {name}: base ({float(b * np.cos(f))!r}, {float(b * np.sin(f))!r}, 0) yaw {az + 180:g} deg; "
+            f"grasp ({float(rho * np.cos(f))!r}, {float(rho * np.sin(f))!r}, 0) "
+            f"quat {' '.join(repr(float(v)) for v in np.where(np.abs(_quat(R)) < 1e-12, 0.0, _quat(R)))}"
+        )
+
+
 def _quat(R: np.ndarray) -> np.ndarray:
     import mujoco
 
@@ -186,8 +222,12 @@ def main() -> None:
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--wide", action="store_true", help="also search the hand orientation")
+    parser.add_argument("--triple", action="store_true", help="the three-arm placement instead")
     args = parser.parse_args()
     puma = rtb.models.DH.Puma560()
+    if args.triple:
+        triple(puma)
+        return
 
     if args.wide:
         for seed in (0, 1):
