@@ -254,3 +254,24 @@ def test_each_variant_holds_the_bar(short_setup, variant):
     f_up = np.asarray(rec.grasp_wrench_w[-1, :, 2]).sum()
     assert abs(f_up - float(scene.obj_params.mass) * 9.81) < 1.0
     assert np.max(np.asarray(m["int_force_max_N"])) < 5.0
+
+
+# --- the runner ---------------------------------------------------------------------------
+
+
+def test_runner_speeds_and_refusals(tmp_path, capsys):
+    from experiments.baselines import run
+
+    base = paper.get("fig5")
+    for s in run.SPEEDS:
+        e = run.scaled_experiment("fig5", s, quick=False)
+        assert e.move["T"] == pytest.approx(base.move["T"] / s) and e.move["dp"] == base.move["dp"]
+        assert e.duration == base.duration  # one horizon, one compile, for every speed
+    q = run.scaled_experiment("fig4", 2, quick=True)
+    assert q.move["T"] == pytest.approx(run.QUICK_FRACTION * paper.get("fig4").move["T"] / 2)
+    assert q.duration == pytest.approx(run.QUICK_T0 + q.move["T"] + run.QUICK_HOLD)
+    out = tmp_path / "o"
+    assert run.main(["--out", str(out), "--controllers", "law", "pid"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "unknown controller 'pid'" in err and "\n" not in err and not out.exists()
+    assert run.main(["--out", str(out), "--quick", "--device", "gpu"]) == 2

@@ -1,0 +1,4 @@
+"""The baselines the paper argues against, run in the same closed loop as its law.
+
+``python -m experiments.baselines.run --out DIR`` (see :mod:`experiments.baselines.run`).
+"""

@@ -1,0 +1,342 @@
+"""``python -m experiments.baselines.run --out DIR``: the paper's law against the baselines it
+argues against, on the same worlds, for fig4, fig4-rot and fig5 at 1x, 2x and 4x the paper's
+speed.
+
+Controllers (:data:`CONTROLLERS`): this law (``Q = I``, the paper's experiments); this law
+without its internal-force PI; this law with a non-uniform ``Q``; and the baselines of
+:mod:`objimp_jax.law` (``Gains.variant``): ``no_distribution`` (Schneider and Cannon
+style), ``symmetric`` (Uchiyama and Dauchez style) and ``master_slave``. Every one runs
+through the same arm module (eq. 16), plant, sensing and metrics.
+
+Speeds. At ``s``x the move lasts ``T / s`` (same path, ``s`` times the velocity, ``s²`` the
+acceleration). The horizon is the experiment's own at every speed, so one compiled rollout
+serves all three speeds of a controller (the faster moves hold still longer at the end;
+the bounds are peaks over the whole run, so the extra hold can only add to them).
+
+Worlds. For each controller, experiment and speed: world 0 is nominal (the plant is the
+controller's model, no sensor noise) and gives the peak errors in the table; worlds
+1..N draw the Monte Carlo uncertainties of :data:`UNCERTAIN` with
+:func:`experiments.montecarlo.sample_world` (the same draws for every controller) and give
+the pass rate with its Wilson 95 % interval (a diverged world fails).
+
+Devices. ``--device gpu`` runs the worlds batched on MJX in float32 through
+:class:`experiments.batched.Runner` (one compile per variant and scene: the three
+settings of this law share one). ``--device cpu`` runs each world on the MuJoCo C engine
+(:func:`objimp_jax.rollout.run_c`, the same controller code, float64), which compiles only
+the controller. ``--quick`` (CPU) shortens everything so it runs on a small CPU: fig4 and
+fig4-rot move a quarter of the distance in a quarter of the time (the same peak speed)
+and hold 0.15 s; fig5 runs at 4x only, for 2.2 s, so the 2 s hold bound is not applied
+(its pass rate drops that one bound); Monte Carlo at 1x only (fig5: 4x).
+
+Outputs in DIR: ``cells/*.json`` (one per controller, experiment and speed; a rerun with
+the same settings reuses them), ``results.json``, ``baselines.png`` and ``RESULTS.md``;
+``--publish`` copies the last two into ``experiments/baselines/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import pathlib
+import platform
+import shutil
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+HERE = pathlib.Path(__file__).resolve().parent
+
+# name -> (label, gain overrides of experiments.batched.Runner.controller)
+CONTROLLERS: dict[str, tuple[str, dict[str, Any]]] = {
+    "law": ("this law (Q = I)", {}),
+    "law_no_int_pi": ("this law, no internal-force PI", {"int_kp": 0.0, "int_ki": 0.0}),
+    "law_q_nonuniform": ("this law, Q = diag(1, 3) per arm", {"q_weights": (1.0, 3.0)}),
+    "no_distribution": ("no load distribution, C at COM", {"variant": "no_distribution"}),
+    "symmetric": ("symmetric, no object dynamics", {"variant": "symmetric"}),
+    "master_slave": ("master/slave", {"variant": "master_slave"}),
+}
+EXPERIMENTS = ("fig4", "fig4-rot", "fig5")
+SPEEDS = (1, 2, 4)
+SEED = 0
+# The Monte Carlo uncertainties (as experiments/configs/montecarlo_demo.toml).
+UNCERTAIN = {
+    "object_mass_scale": dict(dist="uniform", low=0.7, high=1.5),
+    "model_mass_scale": dict(dist="normal", mean=1.0, std=0.1, low=0.8, high=1.2),
+    "wrench_std": dict(dist="uniform", low=0.0, high=0.5),
+    "wrench_bias": dict(dist="normal", mean=0.0, std=0.2, low=-0.5, high=0.5),
+    "q_std": dict(dist="uniform", low=0.0, high=1e-4),
+}
+QUICK_FRACTION = 0.25  # quick fig4/fig4-rot: this fraction of the path in this fraction of T
+QUICK_T0 = 0.05
+QUICK_HOLD = 0.15
+QUICK_CONTACT_SPEEDS = (4,)
+QUICK_CONTACT_DURATION = 2.2
+DEFAULT_WORLDS = {"gpu": 256, "cpu": 4, "quick": 2}
+
+
+@dataclasses.dataclass(frozen=True)
+class _MonteCarlo:
+    """What :func:`experiments.montecarlo.sample_world` and ``world_inputs`` read of a config."""
+
+    seed: int
+    uncertain: dict[str, Any]
+
+
+def _mc(uncertain: bool) -> _MonteCarlo:
+    from experiments.config import Dist
+
+    return _MonteCarlo(SEED, {k: Dist(**v) for k, v in UNCERTAIN.items()} if uncertain else {})
+
+
+def scaled_experiment(name: str, speed: int, quick: bool):
+    """The paper's experiment ``name`` at ``speed`` times its speed (see the module docstring)."""
+    from experiments import paper
+
+    exp = paper.get(name)
+    mv = dict(exp.move)
+    duration = exp.duration
+    if quick and exp.kind == "free":
+        mv["dp"] = tuple(QUICK_FRACTION * x for x in mv["dp"])
+        mv["angle"] = QUICK_FRACTION * mv["angle"]
+        mv["T"] = QUICK_FRACTION * mv["T"]
+        mv["t0"] = QUICK_T0
+        duration = QUICK_T0 + mv["T"] / speed + QUICK_HOLD
+    elif quick:
+        duration = QUICK_CONTACT_DURATION
+    mv["T"] = mv["T"] / speed
+    return dataclasses.replace(exp, name=f"{name}@{speed}x", move=mv, duration=duration)
+
+
+def cells_to_run(args) -> list[tuple[str, int, bool]]:
+    """(experiment, speed, with Monte Carlo) for this run."""
+    out = []
+    for e in args.experiments:
+        speeds = [s for s in args.speeds if not (args.quick and e == "fig5") or s in QUICK_CONTACT_SPEEDS]
+        for s in speeds:
+            mc = not args.quick or s == (QUICK_CONTACT_SPEEDS[0] if e == "fig5" else 1)
+            out.append((e, s, mc))
+    return out
+
+
+# ------------------------------------------------------------------------------ running
+
+
+def _summary(kind: str, per_world: dict[str, np.ndarray], n_mc: int, quick: bool) -> dict[str, Any]:
+    """Nominal peaks (world 0) and the Monte Carlo pass rate (worlds 1..)."""
+    from experiments.montecarlo import wilson
+
+    def nominal(k):
+        return np.asarray(per_world[k][0], float)
+
+    flags = [k for k in per_world if k.startswith("pass_") and not (quick and kind == "contact" and k == "pass_hold")]
+    ok = np.all(np.stack([np.asarray(per_world[k], bool) for k in flags]), axis=0) & ~np.asarray(
+        per_world["diverged"], bool
+    )
+    out: dict[str, Any] = {
+        "int_force_max_N": float(np.max(nominal("int_force_max_N"))),
+        "nominal_pass": bool(ok[0]),
+        "nominal_diverged": bool(per_world["diverged"][0]),
+        "bounds_applied": [f[5:] for f in flags],
+    }
+    if kind == "free":
+        out["pos_err_max_mm"] = 1e3 * float(np.max(nominal("pos_err_max_m")))
+        out["rot_err_max_mrad"] = 1e3 * float(nominal("rot_err_max_rad"))
+        out["int_moment_max_Nm"] = float(np.max(nominal("int_moment_max_Nm")))
+    else:
+        out["contact_force_err_max_N"] = float(nominal("contact_force_err_max_N"))
+        out["contact_force_mean_N"] = float(nominal("contact_force_mean_N"))
+        out["t_first_contact_s"] = float(nominal("t_first_contact_s"))
+    if n_mc:
+        k = int(ok[1:].sum())
+        out["mc"] = {
+            "n_worlds": n_mc,
+            "n_pass": k,
+            "pass_rate": k / n_mc,
+            "pass_rate_ci": list(wilson(k, n_mc)),
+            "n_diverged": int(np.sum(per_world["diverged"][1:])),
+            "n_pass_per_bound": {f[5:]: int(np.sum(np.asarray(per_world[f][1:], bool))) for f in flags},
+        }
+    return out
+
+
+def _inputs(runner, overrides: dict[str, Any], n_mc: int):
+    """Batched inputs (world 0 nominal, 1..n_mc sampled) for one controller."""
+    from experiments import montecarlo
+
+    k = runner.scene.k
+    draws = [montecarlo.sample_world(_mc(False), k, 0)] + [
+        montecarlo.sample_world(_mc(True), k, w) for w in range(1, n_mc + 1)
+    ]
+    ctrl0 = runner.controller(**overrides)
+    return montecarlo.world_inputs(_mc(True), runner, ctrl0, draws, np.arange(n_mc + 1))
+
+
+def _run_gpu(exp, names: list[str], n_mc: int, dtype) -> dict[str, dict[str, np.ndarray]]:
+    """All worlds of the controllers ``names`` (one variant) in one batched MJX call."""
+    import jax
+    import jax.numpy as jnp
+
+    from experiments import batched
+
+    runner = batched.Runner(exp, dtype)
+    parts = [_inputs(runner, CONTROLLERS[n][1], n_mc) for n in names]
+    cat = lambda i: jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *[p[i] for p in parts])  # noqa: E731
+    ctrls, noise, keys = cat(0), cat(2), cat(3)
+    scale = np.concatenate([np.asarray(p[1]) for p in parts])
+    res = runner(ctrls, scale, noise, keys)
+    b = n_mc + 1
+    return {n: {k: v[i * b : (i + 1) * b] for k, v in res.items()} for i, n in enumerate(names)}
+
+
+def _scaled_scene(scene, factor: float):
+    """The scene with its C-engine object mass and inertia times ``factor`` (the plant only)."""
+    import copy
+
+    if factor == 1.0:
+        return scene
+    m = copy.deepcopy(scene.model)
+    m.body_mass[scene.obj_body] *= factor
+    m.body_inertia[scene.obj_body] *= factor
+    return dataclasses.replace(scene, model=m)
+
+
+def _run_cpu(exp, names: list[str], n_mc: int, dtype) -> dict[str, dict[str, np.ndarray]]:
+    """Each world of each controller on the C engine."""
+    import jax
+
+    from experiments import batched
+    from objimp_jax import rollout
+
+    runner = batched.Runner(exp, dtype)
+    n_windows = runner.n_windows_for(exp)
+    out = {}
+    for n in names:
+        ctrls, scale, noise, keys = _inputs(runner, CONTROLLERS[n][1], n_mc)
+        worlds = []
+        for i in range(n_mc + 1):
+            one = jax.tree_util.tree_map(lambda x, i=i: x[i], (ctrls, noise, keys))
+            r = rollout.run_c(_scaled_scene(runner.scene, float(scale[i])), one[0], runner.task, runner.timing,
+                              n_windows, one[1], one[2])  # fmt: skip
+            worlds.append(jax.tree_util.tree_map(np.asarray, batched.world_metrics(exp.kind, r)))
+        out[n] = {k: np.stack([w[k] for w in worlds]) for k in worlds[0]}
+    return out
+
+
+def _groups(names: list[str]) -> list[list[str]]:
+    """Controllers grouped by variant (one compiled rollout per group)."""
+    by: dict[str, list[str]] = {}
+    for n in names:
+        by.setdefault(CONTROLLERS[n][1].get("variant", "object_impedance"), []).append(n)
+    return list(by.values())
+
+
+def run(args) -> dict[str, Any]:
+    from experiments import batched
+
+    out = pathlib.Path(args.out)
+    (out / "cells").mkdir(parents=True, exist_ok=True)
+    settings = {"device": args.device, "quick": args.quick, "worlds": args.worlds, "seed": SEED}
+    precision = "float32" if args.device == "gpu" else "float64"
+    cells: dict[str, Any] = {}
+    t_all = time.perf_counter()
+    with batched.precision(precision) as dtype:
+        for e, s, mc in cells_to_run(args):
+            exp = scaled_experiment(e, s, args.quick)
+            n_mc = args.worlds if mc else 0
+            todo = []
+            for n in args.controllers:
+                path = out / "cells" / f"{e}_{s}x_{n}.json"
+                if path.exists():
+                    doc = json.loads(path.read_text())
+                    if doc.get("settings") == settings:
+                        cells[path.stem] = doc
+                        continue
+                todo.append(n)
+            for group in _groups(todo):
+                t0 = time.perf_counter()
+                res = (_run_gpu if args.device == "gpu" else _run_cpu)(exp, group, n_mc, dtype)
+                wall = time.perf_counter() - t0
+                for n in group:
+                    doc = {"experiment": e, "speed": s, "controller": n, "kind": exp.kind, "move": exp.move,
+                           "duration_s": exp.duration, "settings": settings, "wall_s_group": wall,
+                           **_summary(exp.kind, res[n], n_mc, args.quick)}  # fmt: skip
+                    path = out / "cells" / f"{e}_{s}x_{n}.json"
+                    batched.write_text(path, json.dumps(batched.jsonable(doc), indent=1) + "\n")
+                    cells[path.stem] = doc
+                print(f"baselines: {e} {s}x {', '.join(group)}: {wall:.1f} s", file=sys.stderr, flush=True)
+        versions = batched.versions()
+    # Every cell of these settings in DIR, so runs split by --experiments add up to one table.
+    for path in sorted((out / "cells").glob("*.json")):
+        d = json.loads(path.read_text())
+        if d.get("settings") == settings and d.get("controller") in CONTROLLERS:
+            cells.setdefault(path.stem, d)
+    doc = {
+        "settings": settings,
+        "command": "python -m experiments.baselines.run " + " ".join(args.argv),
+        "date_utc": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "machine": f"{platform.machine()}, {platform.processor() or 'cpu'}; jax device {versions['device']}",
+        "versions": versions,
+        "wall_s": time.perf_counter() - t_all,
+        "cells": cells,
+    }
+    batched.write_text(out / "results.json", json.dumps(batched.jsonable(doc), indent=1) + "\n")
+    from experiments.baselines import report
+
+    report.plot(doc, out / "baselines.png")
+    batched.write_text(out / "RESULTS.md", report.markdown(doc))
+    if args.publish:
+        for f in ("RESULTS.md", "baselines.png"):
+            shutil.copyfile(out / f, HERE / f)
+    return doc
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    from objimp_jax.errors import ObjimpError
+
+    p = argparse.ArgumentParser(prog="python -m experiments.baselines.run", description=__doc__.split("\n")[0])
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--device", choices=("cpu", "gpu"), default="cpu")
+    p.add_argument("--worlds", type=int, default=None, help="Monte Carlo worlds per controller, experiment, speed")
+    p.add_argument("--quick", action="store_true", help="short horizons, few worlds (CPU)")
+    p.add_argument("--experiments", nargs="+", default=list(EXPERIMENTS), metavar="EXP")
+    p.add_argument("--speeds", nargs="+", type=int, default=list(SPEEDS), metavar="S")
+    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), metavar="NAME")
+    p.add_argument("--publish", action="store_true", help="copy RESULTS.md and the plot to experiments/baselines/")
+    a = p.parse_args(argv)
+    a.argv = argv
+    for name, given, known in (("experiment", a.experiments, EXPERIMENTS), ("controller", a.controllers, CONTROLLERS)):
+        for g in given:
+            if g not in known:
+                raise ObjimpError(f"unknown {name} {g!r}; known: {', '.join(known)}")
+    for s in a.speeds:
+        if s <= 0:
+            raise ObjimpError(f"--speeds: must be positive, got {s}")
+    if a.quick and a.device == "gpu":
+        raise ObjimpError("--quick is the CPU path; leave it out with --device gpu")
+    if a.worlds is None:
+        a.worlds = DEFAULT_WORLDS["quick" if a.quick else a.device]
+    if a.worlds < 0:
+        raise ObjimpError(f"--worlds: must not be negative, got {a.worlds}")
+    return a
+
+
+def main(argv: list[str] | None = None) -> int:
+    import os
+
+    from objimp_jax.errors import ObjimpError
+
+    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
+    try:
+        run(parse_args(sys.argv[1:] if argv is None else argv))
+    except ObjimpError as e:
+        print(f"baselines: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
