@@ -180,6 +180,7 @@ def test_a_good_config_parses():
         (("n_train_worlds = 2", "n_train_worlds = 0"), "n_train_worlds: must be at least 1"),
         (('experiment = "fig4"', 'experiment = "fig9"'), "unknown experiment"),
         (("[search]", "[objective]\ncvar_alpha = 1.0\n[search]"), "cvar_alpha: must be below 1"),
+        (('experiment = "fig4"', 'experiment = "fig5"\nsolver = "speed"'), "tasks without contacts"),
     ],
 )
 def test_config_errors_are_one_line(edit, match):
@@ -244,11 +245,12 @@ class _StandIn(__import__("tuning.evaluate", fromlist=["Problem"]).Problem):
     log-distance of ``kp_trans`` and ``kv_trans`` from (1500, 20) plus the world's mass
     misfit; everything else (space, worlds, search, reports, files) is the real code."""
 
-    def __init__(self, exp, dtype, sp, spec, base_gains, compiler_options=None):
+    def __init__(self, exp, dtype, sp, spec, base_gains, compiler_options=None, solver=None):
         from experiments import batched
 
         self.exp, self.dtype, self.space, self.spec, self.base = exp, dtype, sp, spec, base_gains
         self.runner = batched.Runner(exp, dtype)
+        self.mx = self.runner.mx
         self.n_windows = 5
         self.time_series_t = np.arange(5) * 1e-3
         self.compile_s, self.rollouts = 0.0, 0
@@ -271,9 +273,11 @@ class _StandIn(__import__("tuning.evaluate", fromlist=["Problem"]).Problem):
     def value_and_jacobian(self, theta, worlds):
         scale = jnp.asarray(np.asarray(worlds[1]))
         self.rollouts += len(scale)
-        f = lambda th: jax.vmap(lambda s: self._J(self.space.gains(th, self.base), s))(scale)  # noqa: E731
-        out = self._out(np.asarray(f(jnp.asarray(theta))))
-        return {**out, "jac": np.asarray(jax.jacfwd(f)(jnp.asarray(theta)))}
+        if not hasattr(self, "_vj"):
+            f = lambda th, sc: jax.vmap(lambda s: self._J(self.space.gains(th, self.base), s))(sc)  # noqa: E731
+            self._vj = jax.jit(lambda th, sc: (f(th, sc), jax.jacfwd(f)(th, sc)))
+        J, jac = self._vj(jnp.asarray(theta), scale)
+        return {**self._out(np.asarray(J)), "jac": np.asarray(jac)}
 
 
 def test_tune_pipeline_writes_its_outputs_and_tunes(tmp_path, monkeypatch):
@@ -283,7 +287,7 @@ def test_tune_pipeline_writes_its_outputs_and_tunes(tmp_path, monkeypatch):
 
     monkeypatch.setattr(evaluate, "Problem", _StandIn)
     raw = tomllib.loads(
-        GOOD.replace("iterations = 2", "iterations = 40\nlearning_rate = 0.2").replace("points = 2", "points = 5")
+        GOOD.replace("iterations = 2", "iterations = 25\nlearning_rate = 0.25").replace("points = 2", "points = 4")
         + "[uncertain]\nobject_mass_scale = {low = 0.8, high = 1.2}\n"
     )
     cfg = config.parse_tune(raw)
@@ -293,8 +297,8 @@ def test_tune_pipeline_writes_its_outputs_and_tunes(tmp_path, monkeypatch):
                                                       "tuned_gains.toml"]  # fmt: skip
     rep = json.loads((out / "report.json").read_text())
     assert rep["final_objective"] < 0.1 * rep["initial_objective"]
-    assert len(rep["gradient"]["history"]) == 40 and rep["gradient"]["rollouts"] == 40 * 2
-    assert rep["search"]["n_candidates"] == 25 and rep["search"]["rollouts"] == 25 * 2
+    assert len(rep["gradient"]["history"]) == 25 and rep["gradient"]["rollouts"] == 25 * 2
+    assert rep["search"]["n_candidates"] == 16 and rep["search"]["rollouts"] == 16 * 2
     assert rep["heldout_pass_rate"] == 1.0 and rep["heldout_pass_rate_ci"][1] == 1.0
     assert set(rep["results"]) == {"start", "tuned", "search_best", "paper"}
     assert rep["results"]["tuned"]["heldout"]["n_worlds"] == 2

@@ -2,7 +2,11 @@
 
 ``optim`` holds the optimisers (``init``/``update`` pairs over pytrees, composed with
 ``chain``) and the log-space helpers for positive gains; its public names are re-exported
-here.
+here. The tuner itself (``objimp tune``): ``space`` (which gains, as log-values),
+``objective`` (soft-max surrogate of the paper's bounds, mean / CVaR over worlds),
+``evaluate`` (batched MJX evaluation and the forward-mode Jacobian), ``search`` (gradient
+descent, grid and random search), ``config`` (TOML configs, gains files) and ``tune`` (the
+run and its outputs); see ``tuning/README.md``.
 """
 
 from tuning.optim import (

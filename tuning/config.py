@@ -13,6 +13,7 @@ starting gains and world distributions are those of a Monte Carlo config
     n_train_worlds = 4          # worlds 0 .. n_train-1: the tuning objective
     n_heldout_worlds = 32       # the next ones: never seen by the tuner, for the pass rate
     compile = "default"         # or "fast" (cheaper XLA compile, slower run)
+    solver = "default"          # or "speed": one Newton step (no contacts only; see tuning.evaluate)
     [move]                      # trajectory overrides, as in sweeps
     [gains]                     # the starting gains (merged with the experiment's)
     [uncertain]                 # world distributions, as in montecarlo configs
@@ -47,8 +48,8 @@ from objimp_jax.errors import ObjimpError
 from tuning import objective
 
 TOP_KEYS = (
-    "experiment", "duration", "precision", "chunk", "seed", "n_train_worlds", "n_heldout_worlds", "compile", "move",
-    "gains", "uncertain", "tune", "objective", "search",
+    "experiment", "duration", "precision", "chunk", "seed", "n_train_worlds", "n_heldout_worlds", "compile", "solver",
+    "move", "gains", "uncertain", "tune", "objective", "search",
 )  # fmt: skip
 TUNE_KEYS = ("params", "optimizer", "iterations", "learning_rate", "clip_norm")
 OBJECTIVE_KEYS = ("temperature", "effort_weight", "robust", "cvar_alpha")
@@ -56,6 +57,7 @@ SEARCH_KEYS = ("method", "points", "samples", "seed", "ranges")
 OPTIMIZERS = ("adam", "sgd")
 SEARCH_METHODS = ("grid", "random", "none")
 COMPILE = ("default", "fast")
+SOLVERS = ("default", "speed")
 MAX_GRID = 4096
 DEFAULT_SPAN = (0.1, 10.0)  # search range when none is given: the start times these
 
@@ -66,6 +68,7 @@ class TuneConfig:
     n_train: int
     n_heldout: int
     compile: str
+    solver: str
     params: tuple[str, ...]
     optimizer: str
     iterations: int
@@ -108,6 +111,7 @@ def parse_tune(raw: dict[str, Any], where: str = "tune config") -> TuneConfig:
     mc_raw["n_worlds"] = n_train + n_held
     mc = exp_config.parse_montecarlo(mc_raw, where)
     comp = _choice(raw.get("compile", "default"), COMPILE, f"{where}: compile")
+    solver = _choice(raw.get("solver", "default"), SOLVERS, f"{where}: solver")
 
     tune = _table(raw, "tune", TUNE_KEYS, where)
     if "params" not in tune:
@@ -116,6 +120,8 @@ def parse_tune(raw: dict[str, Any], where: str = "tune config") -> TuneConfig:
     if not isinstance(params, list):
         raise ObjimpError(f"{where}: tune.params: expected a list of names, got {params!r}")
     exp = exp_config.experiment_of(mc.common)
+    if solver == "speed" and exp.kind != "free":
+        raise ObjimpError(f"{where}: solver = 'speed' is for tasks without contacts; {exp.name} has contacts")
     scene = load_scene(exp.scene, coulomb_scale=exp.coulomb_scale)
     make_space(params, scene.grasps, f"{where}: tune.params")
     optimizer = _choice(tune.get("optimizer", "adam"), OPTIMIZERS, f"{where}: tune.optimizer")
@@ -158,7 +164,7 @@ def parse_tune(raw: dict[str, Any], where: str = "tune config") -> TuneConfig:
                 f"{where}: search: a grid of {points}^{n_entries} = {points**n_entries} configurations is over "
                 f"{MAX_GRID}; lower search.points or use method = 'random'"
             )
-    return TuneConfig(mc, n_train, n_held, comp, tuple(params), optimizer, iterations, lr, clip, spec, method,
+    return TuneConfig(mc, n_train, n_held, comp, solver, tuple(params), optimizer, iterations, lr, clip, spec, method,
                       points, samples, sseed, ranges, raw)  # fmt: skip
 
 

@@ -20,6 +20,14 @@ forward mode passes it. With P = 2–8 gains and thousands of stiff physics step
 step's residuals), and its cost is a small multiple of the rollout. See ``tuning/README.md``
 for the measured check.
 
+Solver. ``solver = SPEED_SOLVER`` runs MJX's constraint solver for one Newton iteration
+with one line-search step instead of its defaults (100 / 50, a ``while_loop`` until
+converged). Figure 4 has no contacts, only the welds of the grasps, and one Newton step
+solves those equality constraints: ``BENCHMARKS.md`` measured the fig4 metrics equal to the
+default solver's in float64 (and within float32's own rounding noise in float32). The
+forward-mode program then has no ``while_loop`` and runs several times faster on the CPU.
+With contacts (figure 5) keep the default.
+
 A world is described by the inputs of :func:`experiments.montecarlo.world_inputs`
 (controller with its per-world nominal object model, true object factor, sensor noise, key).
 """
@@ -39,6 +47,8 @@ from objimp_jax.params import Gains
 from tuning import objective
 from tuning.space import Space
 
+SPEED_SOLVER = {"iterations": 1, "ls_iterations": 1}
+
 
 class Problem:
     """A tuning problem on one experiment (see the module docstring)."""
@@ -51,11 +61,14 @@ class Problem:
         spec: objective.ObjectiveSpec,
         base_gains: Gains,
         compiler_options: dict[str, Any] | None = None,
+        solver: dict[str, int] | None = None,
     ):
         self.exp, self.dtype, self.space, self.spec, self.base = exp, dtype, space, spec, base_gains
         self.runner = batched.Runner(exp, dtype)
         self.scene, self.task, self.timing = self.runner.scene, self.runner.task, self.runner.timing
         self.mx, self.d0 = self.runner.mx, self.runner.d0
+        if solver:  # e.g. SPEED_SOLVER: MJX's solver options (static: part of the compiled program)
+            self.mx = self.mx.replace(opt=self.mx.opt.replace(**solver))
         self.n_windows = self.runner.n_windows_for(exp)
         self.compiler_options = dict(compiler_options or {})
         self.compile_s = 0.0

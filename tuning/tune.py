@@ -77,7 +77,15 @@ def _run(cfg: TuneConfig, dtype: Any, log: Any) -> tuple[dict[str, Any], dict[st
     base = paper.make_gains(exp, scene, dtype=dtype)
     space = make_space(cfg.params, scene.grasps)
     theta0 = space.theta_of(base)
-    problem = evaluate.Problem(exp, dtype, space, cfg.objective, base, FAST_COMPILE if cfg.compile == "fast" else None)
+    problem = evaluate.Problem(
+        exp,
+        dtype,
+        space,
+        cfg.objective,
+        base,
+        FAST_COMPILE if cfg.compile == "fast" else None,
+        evaluate.SPEED_SOLVER if cfg.solver == "speed" else None,
+    )
     k = scene.k
     ctrl0 = problem.runner.controller()
     n_all = cfg.n_train + cfg.n_heldout
@@ -191,6 +199,11 @@ def _run(cfg: TuneConfig, dtype: Any, log: Any) -> tuple[dict[str, Any], dict[st
         "duration_s": exp.duration,
         "move": exp.move,
         "precision": cfg.mc.common.precision,
+        "solver": {
+            "setting": cfg.solver,
+            "iterations": int(problem.mx.opt.iterations),
+            "ls_iterations": int(problem.mx.opt.ls_iterations),
+        },
         "tuned_parameters": space.labels(),
         "objective_spec": dataclasses.asdict(cfg.objective),
         "note_start": f"PI gains below {LOG_FLOOR} start at {LOG_FLOOR} (log space)",
