@@ -2,7 +2,9 @@
 controller has seen (the contact switch of experiment 2 depends on the force estimate).
 
 Every task has ``init_state()`` and ``command(state, t, obs) -> (Command, state)``, where
-``obs`` is a :class:`TaskObservation` of the current cycle.
+``obs`` is a :class:`TaskObservation` of the current cycle. :class:`FreeMotion` is
+experiment 1, :class:`ContactTask` experiment 2, :class:`SlidingContactTask` experiment 2
+with the contact point C moving along the object while pressing.
 """
 
 from __future__ import annotations
@@ -137,6 +139,69 @@ class ContactTask:
             F_d=jnp.where(c, F_d, zero),
             f_int_d=self.f_int_d,
             r_obj_contact=jnp.where(c, self.r_contact, jnp.zeros_like(self.r_contact)),
+        )
+        return cmd, state
+
+
+def _quintic_rates(s: Array) -> tuple[Array, Array, Array]:
+    """The quintic blend and its first two derivatives with respect to ``s`` (clipped to
+    [0, 1]; both derivatives vanish at the ends, so the clipped form is exact outside)."""
+    s = jnp.clip(s, 0.0, 1.0)
+    return quintic(s), 30.0 * s**2 * (1.0 - s) ** 2, 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s)
+
+
+@pytree_dataclass
+class SlidingContactTask:
+    """Experiment 2 with a sliding contact: after pressing, the point C moves along the object.
+
+    The law allows the target point C to change on-line (digest §1). Here the object is
+    pressed on the environment as by ``contact`` (a :class:`ContactTask`); from
+    ``slide_delay`` s after contact was detected, the contact point moves on the object by
+    ``slide_distance`` along ``slide_dir`` (object frame) over ``slide_duration`` s
+    (quintic), ``r(t) = r_contact + D s(t) slide_dir``, while C stays where the environment
+    is: the object slides under it. So the command of C keeps its position (latched across
+    the pressing direction, following the environment along it) and its commanded body
+    twist is the sliding material velocity, ``V_d = [−D ṡ slide_dir; 0]``,
+    ``V̇_d = [−D s̈ slide_dir; 0]`` (the orientation is held, so body and object axes agree).
+    The commanded force is unchanged: the force loop has to hold it while C moves.
+
+    Attributes:
+      contact: the pressing task (profile, C at contact, force, detection rule).
+      slide_dir: (3,) unit direction of the sliding in the object frame.
+      slide_distance: () m, how far C moves along the object.
+      slide_delay: () s, from contact detection to the start of the slide.
+      slide_duration: () s.
+    """
+
+    contact: ContactTask
+    slide_dir: Array
+    slide_distance: Array
+    slide_delay: Array
+    slide_duration: Array
+
+    def init_state(self) -> ContactState:
+        return self.contact.init_state()
+
+    def contact_offset(self, state: ContactState, t: Array) -> tuple[Array, Array, Array]:
+        """C's displacement on the object at ``t`` (object frame), with its first two time
+        derivatives: (3,) each; zero before contact (``t_contact`` is infinite then)."""
+        u = (t - state.t_contact - self.slide_delay) / self.slide_duration
+        u = jnp.where(jnp.isfinite(u), u, 0.0)
+        s, ds, dds = _quintic_rates(u)
+        D = self.slide_distance * self.slide_dir
+        return s * D, ds * D / self.slide_duration, dds * D / self.slide_duration**2
+
+    def command(self, state: ContactState, t: Array, obs: TaskObservation) -> tuple[Command, ContactState]:
+        # The slide starts slide_delay after detection, so the state before this cycle's
+        # detection update gives the same offset (zero at the detection cycle itself).
+        off, v, a = self.contact_offset(state, t)
+        task = self.contact.replace(r_contact=self.contact.r_contact + off)
+        cmd, state = task.command(state, t, obs)
+        c = state.in_contact
+        z3 = jnp.zeros(3, v.dtype)
+        cmd = cmd.replace(
+            V_d=jnp.where(c, jnp.concatenate([-v, z3]), cmd.V_d),
+            A_d=jnp.where(c, jnp.concatenate([-a, z3]), cmd.A_d),
         )
         return cmd, state
 
