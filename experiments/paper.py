@@ -5,6 +5,19 @@
   (experiment 1's "rotation about a fixed point").
 * ``fig5``: the bar moves down onto a scale and presses on it with 10 N (figure 5).
 
+Beyond the paper (same gains and bounds):
+
+* ``fig5-slide``: fig5, then, 1.5 s after contact, the bar slides 0.10 m along itself over
+  the (frictionless) pan in 2.0 s while it keeps pressing: the contact point C moves on
+  the bar on-line (:class:`objimp_jax.tasks.SlidingContactTask`).
+* ``tri-rigid``, ``tri-point``, ``tri-mixed``, ``tri-frictionless``: three arms lower a
+  plate 0.12 m as in fig4, with three rigid grasps, three point contacts with friction,
+  one rigid and two point contacts, and two rigid grasps plus a frictionless push
+  (``scenes/triple_*.xml``; the grasp set comes from the scene, ``f_int_d = 0``).
+* ``tri-frictionless-push``: tri-frictionless with the third hand commanded to push with
+  5 N along its contact normal (an internal force, held by the two rigid grasps); its
+  internal force is then the command, and the ±1 N bound applies to the error.
+
 Trajectories (digest §6.7): a quintic (minimum-jerk) blend, starting after 0.3 s of
 holding still and lasting 2.0 s (fig4, fig4-rot; peak speed 0.11 m/s and 0.33 rad/s),
 then 0.7 s of holding. The paper gives neither profile nor duration.
@@ -33,7 +46,7 @@ from objimp_jax.commands import PoseProfile
 from objimp_jax.errors import ObjimpError
 from objimp_jax.plant import Scene
 from objimp_jax.rollout import Timing
-from objimp_jax.tasks import ContactTask, FreeMotion
+from objimp_jax.tasks import ContactTask, FreeMotion, SlidingContactTask
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,6 +110,57 @@ EXPERIMENTS: dict[str, Experiment] = {
             move=dict(dp=(0.0, 0.0, -0.15), angle=0.0, t0=0.3, T=3.0, force=10.0, detect_force=2.0, ramp=0.5),
             description="the bar moves down onto a scale, detects it and presses with 10 N",
         ),
+        # Beyond the paper: the contact point C moves along the object while pressing.
+        Experiment(
+            name="fig5-slide",
+            scene="dual_bar_scale",
+            kind="contact",
+            gains=PAPER_EXP2_GAINS,
+            duration=8.0,
+            move=dict(
+                dp=(0.0, 0.0, -0.15),
+                angle=0.0,
+                t0=0.3,
+                T=3.0,
+                force=10.0,
+                detect_force=2.0,
+                ramp=0.5,
+                slide_dir=(0.0, 1.0, 0.0),
+                slide_distance=0.10,
+                slide_delay=1.5,
+                slide_T=2.0,
+            ),
+            description="as fig5, then the bar slides 0.10 m along itself over the frictionless pan "
+            "while pressing with 10 N (C moves on the bar)",
+        ),
+        # Beyond the paper: three arms and every grasp type, on figure 4's descent and bounds.
+        *(
+            Experiment(
+                name=f"tri-{kind}",
+                scene=f"triple_{kind}",
+                kind="free",
+                gains=PAPER_EXP1_GAINS,
+                duration=3.0,
+                move=dict(dp=(0.0, 0.0, -0.12), angle=0.0, t0=0.3, T=2.0),
+                description=f"three arms ({what}) lower a plate 0.12 m along Z in 2.0 s (quintic)",
+            )
+            for kind, what in (
+                ("rigid", "three rigid grasps"),
+                ("point", "three point contacts with friction"),
+                ("mixed", "one rigid grasp, two point contacts"),
+                ("frictionless", "two rigid grasps, one frictionless contact"),
+            )
+        ),
+        Experiment(
+            name="tri-frictionless-push",
+            scene="triple_frictionless",
+            kind="free",
+            gains=PAPER_EXP1_GAINS,
+            duration=3.0,
+            move=dict(dp=(0.0, 0.0, -0.12), angle=0.0, t0=0.3, T=2.0, push=5.0),
+            description="as tri-frictionless, with 5 N of commanded push along the frictionless contact's normal "
+            "(an internal force: the bound is on its error)",
+        ),
     )
 }
 
@@ -112,7 +176,9 @@ def make_gains(exp: Experiment, scene: Scene, dtype: Any = jnp.float32, **overri
     return params.make_gains(scene.grasps, dtype=dtype, **{**exp.gains, **overrides})
 
 
-def build_task(exp: Experiment, scene: Scene, dtype: Any = jnp.float32) -> FreeMotion | ContactTask:
+def build_task(
+    exp: Experiment, scene: Scene, dtype: Any = jnp.float32
+) -> FreeMotion | ContactTask | SlidingContactTask:
     """The experiment's task, starting from the scene's home pose of the object."""
     a = scene.obj_qpos_adr
     p0 = np.asarray(scene.home_qpos[a : a + 3])
@@ -123,14 +189,32 @@ def build_task(exp: Experiment, scene: Scene, dtype: Any = jnp.float32) -> FreeM
         R0=f(R0), p0=f(p0), dp=f(mv["dp"]), axis=f([0.0, 0.0, 1.0]), angle=f(mv["angle"]), pivot=f(p0),
         t0=f(mv["t0"]), duration=f(mv["T"]),
     )  # fmt: skip
-    f_int = jnp.zeros(scene.grasps.d, dtype)
+    f_int = jnp.asarray(push_command(scene, mv.get("push", 0.0)), dtype)
     if exp.kind == "free":
         return FreeMotion(profile=profile, r_obj_contact=jnp.zeros(3, dtype), f_int_d=f_int)
     bottom = _object_bottom(scene)
-    return ContactTask(
+    contact = ContactTask(
         profile=profile, r_contact=f([0.0, 0.0, -bottom]), press_dir=f([0.0, 0.0, 1.0]), force=f(mv["force"]),
         detect_force=f(mv["detect_force"]), detect_after=f(mv["t0"]), ramp=f(mv["ramp"]), f_int_d=f_int,
     )  # fmt: skip
+    if "slide_distance" not in mv:
+        return contact
+    return SlidingContactTask(
+        contact=contact, slide_dir=f(mv["slide_dir"]), slide_distance=f(mv["slide_distance"]),
+        slide_delay=f(mv["slide_delay"]), slide_duration=f(mv["slide_T"]),
+    )  # fmt: skip
+
+
+def push_command(scene: Scene, push: float) -> np.ndarray:
+    """(d,) commanded internal components: ``push`` newtons along the normal of every
+    frictionless contact (the hand pushing on the object), zero elsewhere. The law acts on
+    its null-space part, so the rest of the grasp set holds against the push."""
+    f = np.zeros(scene.grasps.d)
+    ends = np.cumsum(scene.grasps.dims)
+    for kind, end in zip(scene.grasps.kinds, ends, strict=True):
+        if kind == "frictionless":
+            f[end - 1] = push
+    return f
 
 
 def _object_bottom(scene: Scene) -> float:
