@@ -18,6 +18,16 @@ Beyond the paper (same gains and bounds):
   5 N along its contact normal (an internal force, held by the two rigid grasps); its
   internal force is then the command, and the ±1 N bound applies to the error.
 
+``objimp_jax.metrics`` splits the hands' wrenches into manipulating and internal parts
+over all six axes of every hand, whatever the grasp type. Where a grasp cannot push in
+some direction that split counts as "internal" the load the other hands carry for it: in
+tri-frictionless the frictionless hand carries no weight, and the metric reports about
+m g / 3 = 2.45 N of internal force along Z although the hands squeeze nothing. The bound
+on the transmitted components (``tests/test_scene_triple.py``,
+``transmitted_internal_force``) is the one the law controls. In tri-frictionless-push the
+commanded push is not held: the measured push wanders between about 0.2 and 7 N against
+its 3.3 N null-space command (C engine, paper's internal-force PI gains): open.
+
 Trajectories (digest §6.7): a quintic (minimum-jerk) blend, starting after 0.3 s of
 holding still and lasting 2.0 s (fig4, fig4-rot; peak speed 0.11 m/s and 0.33 rad/s),
 then 0.7 s of holding. The paper gives neither profile nor duration.
