@@ -25,8 +25,10 @@ tri-frictionless the frictionless hand carries no weight, and the metric reports
 m g / 3 = 2.45 N of internal force along Z although the hands squeeze nothing. The bound
 on the transmitted components (``tests/test_scene_triple.py``,
 ``transmitted_internal_force``) is the one the law controls. In tri-frictionless-push the
-commanded push is not held: the measured push wanders between about 0.2 and 7 N against
-its 3.3 N null-space command (C engine, paper's internal-force PI gains): open.
+commanded push is not held: the measured push swings between about 0.2 and 7 N around
+its 3.3 N null-space command, at about 4 Hz, with the paper's internal-force PI gains and
+with the PI off alike (C engine): the squeeze mode through a frictionless contact is
+poorly damped; open.
 
 Trajectories (digest §6.7): a quintic (minimum-jerk) blend, starting after 0.3 s of
 holding still and lasting 2.0 s (fig4, fig4-rot; peak speed 0.11 m/s and 0.33 rad/s),
