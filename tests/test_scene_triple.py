@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from experiments import paper
-from objimp_jax import arm, grasp, metrics, rollout
+from objimp_jax import arm, cli, grasp, metrics, rollout
 from objimp_jax.errors import ObjimpError
 from objimp_jax.plant import load_scene, scene_from_model
 from scenes import scene_path
@@ -114,16 +114,27 @@ def test_statics_weight_shared_by_three_hands(name):
         assert np.abs(torque).max() < 1e-3
 
 
+RANK_MESSAGE = (
+    "grasp set (point, point) cannot control all six object directions: "
+    "it cannot turn the object about the axis along (0, 1, 0) through (0, 0, 0)"
+)
+
+
 def test_two_point_contacts_are_refused_with_the_rank_message():
     """Two point contacts cannot turn the object about the line through them."""
-    m = mujoco.MjModel.from_xml_path(str(scene_path("dual_bar")))
-    m.eq_type[:] = mujoco.mjtEq.mjEQ_CONNECT
     with pytest.raises(ObjimpError) as e:
-        scene_from_model("dual_point", m)
-    msg = str(e.value)
-    assert "\n" not in msg
-    assert msg.startswith("grasp set (point, point) cannot control all six object directions")
-    assert "cannot turn the object about the axis along (0, 1, 0) through (0, 0, 0)" in msg
+        load_scene("dual_point_bad")
+    assert str(e.value) == RANK_MESSAGE
+
+
+def test_cli_refuses_an_experiment_on_that_scene_in_one_line(monkeypatch, capsys, tmp_path):
+    bad = dataclasses.replace(paper.get("fig4"), name="fig4-point", scene="dual_point_bad")
+    monkeypatch.setitem(paper.EXPERIMENTS, bad.name, bad)
+    out = tmp_path / "out"
+    assert cli.main(["reproduce", bad.name, "--out", str(out), "--engine", "c"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"objimp: error: {RANK_MESSAGE}"
+    assert not out.exists()
 
 
 def test_slider_with_one_slide_joint_is_refused(monkeypatch):
