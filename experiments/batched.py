@@ -2,8 +2,11 @@
 (scene, timing, horizon, chunk size, dtype), resumable chunks written atomically, tables.
 
 A chunk of worlds is one call of a ``jax.jit`` of ``jax.vmap`` over the rollout of one
-world. Per world: the controller (gains and nominal models), a factor on the true object's
-mass and inertia, sensor noise and a PRNG key. The compiled function returns the
+world. Per world: the controller (gains and nominal models), the plant's perturbation
+(:class:`objimp_jax.perturb.PlantPerturbation`: true object mass, inertia and centre of
+mass, grasp offsets, arm link masses, joint friction), sensor noise and a PRNG key, and —
+in a runner built with ``latency=True`` — an actuation delay and per-window jitter
+(physics steps; see :mod:`objimp_jax.rollout`). The compiled function returns the
 experiment's metrics only (not the trajectories), so chunks stay small.
 """
 
@@ -28,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments import paper
-from objimp_jax import metrics, plant, rollout
+from objimp_jax import metrics, perturb, plant, rollout
 from objimp_jax.errors import ObjimpError
 
 AXES = "xyz"
@@ -57,15 +60,17 @@ def world_metrics(kind: str, out: rollout.Rollout) -> dict[str, jax.Array]:
 
 
 @functools.cache
-def _batched(scene_name: str, coulomb_scale: float, timing: rollout.Timing, n_windows: int, kind: str):
+def _batched(scene_name: str, coulomb_scale: float, timing: rollout.Timing, n_windows: int, kind: str, latency: bool):
     scene = plant.load_scene(scene_name, coulomb_scale=coulomb_scale)
     run = rollout.make_mjx_rollout(scene, timing, n_windows)
 
-    def one(mx0, d0, ctrl, task, obj_scale, noise, key):
-        out = run(plant.scale_object(mx0, scene, obj_scale), d0, ctrl, task, noise, key)
+    def one(mx0, d0, ctrl, task, pert, noise, key, delay, jitter):
+        lat = (delay, jitter) if latency else ()
+        d0 = d0.replace(qpos=perturb.held_home(scene, d0.qpos, pert))
+        out = run(perturb.apply(mx0, scene, pert), d0, ctrl, task, noise, key, *lat)
         return world_metrics(kind, out)
 
-    return scene, jax.jit(jax.vmap(one, in_axes=(None, None, 0, None, 0, 0, 0))), {}
+    return scene, jax.jit(jax.vmap(one, in_axes=(None, None, 0, None, 0, 0, 0, 0, 0))), {}
 
 
 @functools.cache
@@ -77,12 +82,14 @@ def home(scene_name: str, coulomb_scale: float, dtype: Any):
 class Runner:
     """Everything fixed across the worlds of one run: experiment, scene, task, compiled code."""
 
-    def __init__(self, exp: paper.Experiment, dtype: Any):
+    def __init__(self, exp: paper.Experiment, dtype: Any, timing: rollout.Timing | None = None, latency: bool = False):
         self.exp = exp
         self.dtype = dtype
-        self.timing = paper.timing_for(exp)
+        self.timing = paper.timing_for(exp) if timing is None else timing
+        self.latency = latency
+        self.n_windows = self.n_windows_for(exp)
         self.scene, self._fn, self._exe = _batched(
-            exp.scene, exp.coulomb_scale, self.timing, self.n_windows_for(exp), exp.kind
+            exp.scene, exp.coulomb_scale, self.timing, self.n_windows, exp.kind, latency
         )
         self.task = paper.build_task(exp, self.scene, dtype)
         self.mx, self.d0 = home(exp.scene, exp.coulomb_scale, dtype)
@@ -90,7 +97,7 @@ class Runner:
 
     def n_windows_for(self, exp: paper.Experiment) -> int:
         scene = plant.load_scene(exp.scene, coulomb_scale=exp.coulomb_scale)
-        return round(exp.duration / (self.timing.arm_every * scene.dt))
+        return max(1, round(exp.duration / (self.timing.arm_every * scene.dt)))
 
     def controller(self, **gain_overrides: Any) -> rollout.Controller:
         gains = paper.make_gains(self.exp, self.scene, dtype=self.dtype, **gain_overrides)
@@ -101,13 +108,33 @@ class Runner:
         z = lambda *s: jnp.zeros(s, self.dtype)  # noqa: E731
         return plant.SensorNoise(wrench_std=z(6), wrench_bias=z(k, 6), q_std=z())
 
-    def __call__(self, ctrls, obj_scale, noise, keys) -> dict[str, np.ndarray]:
-        """Run one chunk; every argument has a leading world axis."""
+    def nominal_plants(self, obj_scale: Any) -> perturb.PlantPerturbation:
+        """Plants that differ from the scene only by a factor on the object's mass (B,)."""
         scale = jnp.asarray(obj_scale, self.dtype)
+        p = jax.tree_util.tree_map(
+            lambda x: jnp.broadcast_to(x, (len(scale), *x.shape)), perturb.nominal(self.scene, self.dtype)
+        )
+        return p.replace(object_mass_scale=scale)
+
+    def __call__(self, ctrls, plants, noise, keys, delay=None, jitter=None) -> dict[str, np.ndarray]:
+        """Run one chunk; every argument has a leading world axis. ``plants`` is a batch of
+        :class:`~objimp_jax.perturb.PlantPerturbation` or, for plants that differ only in
+        the object's mass, (B,) factors on it; ``delay`` (B,) and ``jitter`` (B, n_windows)
+        integers (physics steps) need a runner built with ``latency=True``."""
+        if not isinstance(plants, perturb.PlantPerturbation):
+            plants = self.nominal_plants(plants)
+        plants = jax.tree_util.tree_map(lambda x: jnp.asarray(x, self.dtype), plants)
+        b = len(plants.object_mass_scale)
+        if (delay is not None or jitter is not None) and not self.latency:
+            raise ValueError("this runner was built without latency")
+        delay = jnp.zeros(b, jnp.int32) if delay is None else jnp.asarray(delay, jnp.int32)
+        jitter = jnp.zeros((b, self.n_windows), jnp.int32) if jitter is None else jnp.asarray(jitter, jnp.int32)
+        per_world = (ctrls, plants, noise, keys, delay, jitter)
         n_dev = len(jax.local_devices())
-        if n_dev > 1 and len(scale) % n_dev == 0:
-            ctrls, scale, noise, keys = rollout.shard_worlds((ctrls, scale, noise, keys))
-        args = (self.mx, self.d0, ctrls, self.task, scale, noise, keys)
+        if n_dev > 1 and b % n_dev == 0:
+            per_world = rollout.shard_worlds(per_world)
+        ctrls, plants, noise, keys, delay, jitter = per_world
+        args = (self.mx, self.d0, ctrls, self.task, plants, noise, keys, delay, jitter)
         leaves, treedef = jax.tree_util.tree_flatten(args)
         key = treedef, tuple((np.shape(x), str(getattr(x, "dtype", type(x)))) for x in leaves)
         if key not in self._exe:
@@ -181,14 +208,19 @@ def run_chunks(
     chunk: int,
     run_chunk: Callable[[np.ndarray], dict[str, np.ndarray]],
     label: str,
+    chunks: list[np.ndarray] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Run (or load) every chunk of ``n`` worlds; returns per-world results and timings.
+    """Run (or load) every chunk of ``n`` worlds; returns per-world results (in world
+    order) and timings.
 
-    A chunk already on disk is loaded, not rerun; a new one is written atomically as soon as
-    it is done, so an interrupted run continues where it stopped.
+    ``chunks`` (default: :func:`padded_chunks`) are index arrays of ``chunk`` worlds, each
+    padded by repeating its last index; together they cover every world once (groups of
+    worlds that need their own compiled rollout get chunks of their own). A chunk already on
+    disk is loaded, not rerun; a new one is written atomically as soon as it is done, so an
+    interrupted run continues where it stopped.
     """
-    chunks = padded_chunks(n, chunk)
-    results, t_start, ran, reused = [], time.perf_counter(), 0, 0
+    chunks = padded_chunks(n, chunk) if chunks is None else chunks
+    results, order, t_start, ran, reused = [], [], time.perf_counter(), 0, 0
     for c, idx in enumerate(chunks):
         path = out / "chunks" / f"chunk_{c:05d}.npz"
         n_real = len(np.unique(idx))
@@ -203,7 +235,8 @@ def run_chunks(
             write_bytes(path, buf.getvalue())
             ran += 1
         results.append({k: v[:n_real] for k, v in r.items()})
-        done = min((c + 1) * chunk, n)
+        order.append(idx[:n_real])
+        done = min(sum(len(o) for o in order), n)
         el = time.perf_counter() - t_start
         rate = (done - reused * chunk) / el if ran and el > 0 else float("nan")
         speed = f"{rate:.2f} worlds/s, ETA {(n - done) / rate:.0f} s" if rate > 0 else "resumed from chunks"
@@ -212,7 +245,10 @@ def run_chunks(
             file=sys.stderr,
             flush=True,
         )
-    merged = {k: np.concatenate([r[k] for r in results]) for k in results[0]}
+    where = np.argsort(np.concatenate(order), kind="stable")
+    if len(where) != n:
+        raise ValueError(f"chunks cover {len(where)} worlds, not {n}")
+    merged = {k: np.concatenate([r[k] for r in results])[where] for k in results[0]}
     return merged, {"chunks": len(chunks), "chunks_run": ran, "chunks_reused": reused, "chunk_size": chunk,
                     "wall_s": time.perf_counter() - t_start}  # fmt: skip
 

@@ -1,8 +1,9 @@
 """Sweep and Monte Carlo configs: TOML loading and validation at the boundary.
 
 Every mistake in a config (malformed TOML, an unknown key, a wrong type, a non-positive
-gain, an empty grid or range) raises a one-line :class:`~objimp_jax.errors.ObjimpError`
-before anything runs; an unknown key is named with the closest valid key.
+gain, an empty grid or range, a missing or bad ``gains_file``) raises a one-line
+:class:`~objimp_jax.errors.ObjimpError` before anything runs; an unknown key is named
+with the closest valid key.
 
 Sweep config::
 
@@ -11,19 +12,57 @@ Sweep config::
     precision = "float32"        # or "float64"
     chunk = 4                    # worlds per batched rollout (the last chunk is padded)
     combine = "grid"             # "grid" (cartesian product) or "zip"
+    object_every = 22            # optional: object-module period, physics steps
+    arm_every = 17               # optional: arm-module period, physics steps
+    gains_file = "tuned.toml"    # optional: its [gains] table is the base gains (path
+                                 # relative to this file), this file's [gains] override it
     [move]                       # optional overrides of the experiment's trajectory
     dp = [0.0, 0.0, -0.03]
     [gains]                      # optional overrides of the experiment's gains
     int_kp = 0.2
+    variant = "..."              # a string gain key of objimp_jax.params.make_gains
     [axes]                       # what is swept: a list of values or {start, stop, num}
     kv = [10.0, 20.0]
     kp = [[1000.0, 1600.0], [1500.0, 1600.0]]
     object_mass_scale = {start = 0.8, stop = 1.2, num = 3}
+    T = [0.2, 0.3]               # s, the move's duration
+    arm_every = [17, 11]         # physics steps
+
+Axes: every gain (``variant`` takes strings), ``object_mass_scale`` (the true object's
+mass and inertia as a factor on the scene's), and the static ones — ``object_every``,
+``arm_every`` (physics steps), ``duration`` (s, simulated) and ``T`` (s, the move). The
+static ones (and ``variant``) change the compiled rollout or the task it shares: the
+configurations are grouped by them, one batched rollout per group (groups with the same
+periods and horizon share one compilation).
 
 Monte Carlo config: the same top-level keys (without ``combine`` and ``axes``), plus
 ``n_worlds``, ``seed`` and an ``[uncertain]`` table of distributions, each
 ``{dist = "uniform", low, high}`` or ``{dist = "normal", mean, std, low, high}`` (the
-normal one clipped to its explicit bounds).
+normal one clipped to its explicit bounds). A quantity with several components draws each
+independently from the same distribution. World ``w`` draws from
+``fold_in(PRNGKey(seed), w)``, each quantity from its own stream, so a world's draws do not
+depend on ``n_worlds``, the chunk size or which other quantities are uncertain.
+
+Uncertain quantities (:data:`UNCERTAIN_KEYS`); "plant" ones make the simulated plant
+differ from the controller's nominal models, which stay the scene's:
+
+    object_mass_scale   plant: factor on the object's mass and inertia (> 0)
+    model_mass_scale    controller: factor on its nominal object mass and inertia (> 0)
+    wrench_std          N, white noise on every wrist force reading (torques: a tenth of it)
+    wrench_bias         N, bound of a constant per-sensor force bias (torques: a tenth), (k, 3)
+    q_std               rad, white noise on the joint encoders
+    object_com          plant: m, the object's centre of mass moved, object frame, (3,)
+    grasp_pos           plant: m, each grasp point moved on the object, object frame, (k, 3)
+    grasp_rot           plant: rad, each rigid grasp turned (rotation vector, object frame), (k, 3)
+    link_mass_scale     plant: factor on each arm link's mass and inertia (> 0), (k, 6)
+    damping_scale       plant: factor on each arm joint's viscous damping (>= 0), (k, 6)
+    frictionloss_scale  plant: factor on each arm joint's Coulomb friction (>= 0), (k, 6);
+                        no effect where the scene's is zero (fig4, fig5 run without it)
+    control_delay       physics steps (rounded, >= 0): each arm tick's torques reach the
+                        motors this many steps late (the previous ones held meanwhile)
+    period_jitter       physics steps (rounded, >= 0): amplitude J of a per-window jitter of
+                        that instant, uniform over the integers -J..J; delay + jitter is
+                        clipped to 0..arm_every-1
 """
 
 from __future__ import annotations
@@ -41,26 +80,44 @@ import numpy as np
 
 from objimp_jax.errors import ObjimpError
 
-# Gains that can be swept or set (keyword arguments of objimp_jax.params.make_gains).
+# Gains that can be swept or set (keyword arguments of objimp_jax.params.make_gains);
+# STRING_GAIN_KEYS take strings, the others numbers or lists of numbers.
+STRING_GAIN_KEYS = ("variant",)
 GAIN_KEYS = (
     "kp", "kv", "ideal_mass", "ideal_inertia", "q_weights", "int_kp", "int_ki", "int_limit",
-    "null_damping", "dls_lambda", "sigma_threshold", "fext_filter_tau",
+    "null_damping", "dls_lambda", "sigma_threshold", "fext_filter_tau", *STRING_GAIN_KEYS,
 )  # fmt: skip
 # Plant parameters that can be swept: the true object's mass and inertia, as a factor on
 # the scene's (the controller keeps its nominal model).
 PLANT_KEYS = ("object_mass_scale",)
-AXIS_KEYS = GAIN_KEYS + PLANT_KEYS
+# Axes that change the compiled rollout's shape or the task every world of it shares:
+# control periods (physics steps), the simulated duration and the move's duration (s).
+PERIOD_KEYS = ("object_every", "arm_every")
+STATIC_KEYS = (*PERIOD_KEYS, "duration", "T")
+AXIS_KEYS = GAIN_KEYS + PLANT_KEYS + STATIC_KEYS
 MOVE_KEYS = ("dp", "angle", "t0", "T", "force", "detect_force", "ramp")
-COMMON_KEYS = ("experiment", "duration", "precision", "chunk", "move", "gains")
+# gains_file_table: the gains_file's [gains] as loaded; written into the stored config so
+# that a stored config (worst_*.json) replays without the file.
+GAINS_FILE_TABLE = "gains_file_table"
+COMMON_KEYS = ("experiment", "duration", "precision", "chunk", "move", "gains", *PERIOD_KEYS, "gains_file",
+               GAINS_FILE_TABLE)  # fmt: skip
 SWEEP_KEYS = (*COMMON_KEYS, "combine", "axes")
 MC_KEYS = (*COMMON_KEYS, "n_worlds", "seed", "uncertain")
-# Uncertain quantities of a Monte Carlo world:
-#   object_mass_scale  factor on the true object's mass and inertia (plant differs from model)
-#   model_mass_scale   factor on the controller's nominal object mass and inertia
-#   wrench_std         N, white noise on every wrist force reading (torques: a tenth of it)
-#   wrench_bias        N, bound of a constant per-sensor force bias (torques: a tenth of it)
-#   q_std              rad, white noise on the joint encoders
-UNCERTAIN_KEYS = ("object_mass_scale", "model_mass_scale", "wrench_std", "wrench_bias", "q_std")
+# Uncertain quantities of a Monte Carlo world (module docstring). New ones go at the end:
+# a quantity's position is its random stream.
+UNCERTAIN_KEYS = (
+    "object_mass_scale", "model_mass_scale", "wrench_std", "wrench_bias", "q_std",
+    "object_com", "grasp_pos", "grasp_rot", "link_mass_scale", "damping_scale", "frictionloss_scale",
+    "control_delay", "period_jitter",
+)  # fmt: skip
+# Shapes of the per-world draws ("k": one row per arm).
+UNCERTAIN_SHAPES: dict[str, tuple[Any, ...]] = {
+    "wrench_bias": ("k", 3), "object_com": (3,), "grasp_pos": ("k", 3), "grasp_rot": ("k", 3),
+    "link_mass_scale": ("k", 6), "damping_scale": ("k", 6), "frictionloss_scale": ("k", 6),
+}  # fmt: skip
+POSITIVE_UNCERTAIN = ("object_mass_scale", "model_mass_scale", "link_mass_scale")
+NONNEG_UNCERTAIN = ("wrench_std", "q_std", "damping_scale", "frictionloss_scale", "control_delay", "period_jitter")
+LATENCY_KEYS = ("control_delay", "period_jitter")
 DIST_KEYS = ("dist", "low", "high", "mean", "std")
 RANGE_KEYS = ("start", "stop", "num")
 PRECISIONS = ("float32", "float64")
@@ -128,10 +185,52 @@ class Common:
     precision: str
     chunk: int
     move: dict[str, Any]
-    gains: dict[str, Any]
+    gains: dict[str, Any]  # the gains_file's [gains], then the config's own on top
+    object_every: int | None = None
+    arm_every: int | None = None
+    gains_file: str | None = None
 
 
-def _common(raw: dict[str, Any], where: str) -> Common:
+def _gain_value(k: str, v: Any, where: str) -> Any:
+    if k in STRING_GAIN_KEYS:
+        if not isinstance(v, str):
+            raise ObjimpError(f"{where}: expected a string, got {type(v).__name__} {v!r}")
+        return v
+    return _numeric_value(v, where)
+
+
+def _gains_table(table: Any, where: str) -> dict[str, Any]:
+    if not isinstance(table, dict):
+        raise ObjimpError(f"{where}: expected a table, got {type(table).__name__}")
+    _check_keys(table, GAIN_KEYS, where)
+    return {k: _gain_value(k, v, f"{where}.{k}") for k, v in table.items()}
+
+
+def _gains_file(raw: dict[str, Any], where: str, base: pathlib.Path) -> tuple[str | None, dict[str, Any]]:
+    """The base gains of ``gains_file`` (a TOML file with a ``[gains]`` table of
+    :func:`objimp_jax.params.make_gains` keyword arguments, as the tuner writes), or the
+    copy a stored config carries in ``gains_file_table``."""
+    name = raw.get("gains_file")
+    if name is None:
+        if GAINS_FILE_TABLE in raw:
+            raise ObjimpError(f"{where}: {GAINS_FILE_TABLE!r} is written with 'gains_file'; set gains_file instead")
+        return None, {}
+    if not isinstance(name, str):
+        raise ObjimpError(f"{where}: gains_file: expected a path string, got {type(name).__name__}")
+    if GAINS_FILE_TABLE in raw:
+        return name, _gains_table(raw[GAINS_FILE_TABLE], f"{where}: {GAINS_FILE_TABLE}")
+    path = pathlib.Path(name)
+    path = path if path.is_absolute() else base / path
+    if not path.is_file():
+        raise ObjimpError(f"{where}: gains_file {name!r}: no such file ({path})")
+    doc = load_toml(path)
+    if "gains" not in doc:
+        raise ObjimpError(f"{path}: gains_file has no [gains] table")
+    # Other top-level entries (a tuner's provenance, say) are not read.
+    return name, _gains_table(doc["gains"], f"{path}: [gains]")
+
+
+def _common(raw: dict[str, Any], where: str, base: pathlib.Path | None = None) -> Common:
     from experiments import paper
 
     if "experiment" not in raw:
@@ -152,23 +251,51 @@ def _common(raw: dict[str, Any], where: str) -> Common:
         raise ObjimpError(f"{where}: move: expected a table, got {type(move).__name__}")
     _check_keys(move, MOVE_KEYS, f"{where}: [move]")
     move = {k: _numeric_value(v, f"{where}: move.{k}") for k, v in move.items()}
-    gains = raw.get("gains", {})
-    if not isinstance(gains, dict):
-        raise ObjimpError(f"{where}: gains: expected a table, got {type(gains).__name__}")
-    _check_keys(gains, GAIN_KEYS, f"{where}: [gains]")
-    gains = {k: _numeric_value(v, f"{where}: gains.{k}") for k, v in gains.items()}
-    return Common(name, duration, precision, chunk, move, gains)
+    gains_file, base_gains = _gains_file(raw, where, pathlib.Path(".") if base is None else base)
+    own = raw.get("gains", {})
+    if not isinstance(own, dict):
+        raise ObjimpError(f"{where}: gains: expected a table, got {type(own).__name__}")
+    _check_keys(own, GAIN_KEYS, f"{where}: [gains]")
+    gains = {**base_gains, **{k: _gain_value(k, v, f"{where}: gains.{k}") for k, v in own.items()}}
+    periods = {k: _int(raw[k], f"{where}: {k}") if k in raw else None for k in PERIOD_KEYS}
+    c = Common(name, duration, precision, chunk, move, gains, gains_file=gains_file, **periods)
+    timing_of(c, {}, where)
+    return c
 
 
-def experiment_of(c: Common):
-    """The paper's experiment with the config's duration and trajectory overrides."""
+def timing_of(c: Common, overrides: dict[str, Any], where: str = "config"):
+    """The module periods of ``c`` (the experiment's unless set), with a configuration's
+    ``object_every`` / ``arm_every`` on top."""
     from experiments import paper
 
+    t = paper.timing_for(paper.get(c.experiment))
+    obj = overrides.get("object_every", c.object_every or t.object_every)
+    arm = overrides.get("arm_every", c.arm_every or t.arm_every)
+    if obj < arm:
+        raise ObjimpError(f"{where}: object_every ({obj}) must not be shorter than arm_every ({arm})")
+    return dataclasses.replace(t, object_every=int(obj), arm_every=int(arm))
+
+
+def experiment_of(c: Common, overrides: dict[str, Any] | None = None):
+    """The paper's experiment with the config's duration and trajectory overrides, and a
+    configuration's ``duration`` / ``T`` on top."""
+    from experiments import paper
+
+    o = overrides or {}
     exp = paper.get(c.experiment)
-    changes: dict[str, Any] = {"move": {**exp.move, **c.move}, "gains": {**exp.gains, **c.gains}}
+    move = {**exp.move, **c.move, **({"T": o["T"]} if "T" in o else {})}
+    changes: dict[str, Any] = {"move": move, "gains": {**exp.gains, **c.gains}}
     if c.duration is not None:
         changes["duration"] = c.duration
+    if "duration" in o:
+        changes["duration"] = o["duration"]
     return dataclasses.replace(exp, **changes)
+
+
+def static_signature(config: dict[str, Any]) -> tuple[tuple[str, Any], ...]:
+    """What of one configuration its batched rollout cannot vary per world: the static
+    axes and ``variant`` (which may change the gains' structure)."""
+    return tuple((k, config[k]) for k in (*STATIC_KEYS, *STRING_GAIN_KEYS) if k in config)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -187,7 +314,15 @@ class SweepConfig:
         return [dict(zip(names, r, strict=True)) for r in rows]
 
 
-def _axis_values(v: Any, where: str) -> tuple[Any, ...]:
+def _axis_values(v: Any, where: str, name: str = "") -> tuple[Any, ...]:
+    if name in STRING_GAIN_KEYS:
+        if not isinstance(v, list) or not v:
+            raise ObjimpError(f"{where}: expected a non-empty list of strings, got {v!r}")
+        return tuple(_gain_value(name, x, f"{where}[{i}]") for i, x in enumerate(v))
+    if name in PERIOD_KEYS:
+        if not isinstance(v, list) or not v:
+            raise ObjimpError(f"{where}: expected a non-empty list of integers (physics steps), got {v!r}")
+        return tuple(_int(x, f"{where}[{i}]") for i, x in enumerate(v))
     if isinstance(v, dict):
         _check_keys(v, RANGE_KEYS, where)
         for k in RANGE_KEYS:
@@ -203,9 +338,10 @@ def _axis_values(v: Any, where: str) -> tuple[Any, ...]:
     return tuple(_numeric_value(x, f"{where}[{i}]") for i, x in enumerate(v))
 
 
-def parse_sweep(raw: dict[str, Any], where: str = "sweep config") -> SweepConfig:
+def parse_sweep(raw: dict[str, Any], where: str = "sweep config", base: pathlib.Path | None = None) -> SweepConfig:
+    """Validate a parsed sweep config; ``base`` is the folder ``gains_file`` is relative to."""
     _check_keys(raw, SWEEP_KEYS, where)
-    common = _common(raw, where)
+    common = _common(raw, where, base)
     combine = raw.get("combine", "grid")
     if combine not in COMBINE:
         raise ObjimpError(f"{where}: combine: expected one of {', '.join(COMBINE)}, got {combine!r}")
@@ -213,16 +349,32 @@ def parse_sweep(raw: dict[str, Any], where: str = "sweep config") -> SweepConfig
     if not isinstance(axes_raw, dict) or not axes_raw:
         raise ObjimpError(f"{where}: [axes] is missing or empty: nothing to sweep")
     _check_keys(axes_raw, AXIS_KEYS, f"{where}: [axes]")
-    axes = {k: _axis_values(v, f"{where}: axes.{k}") for k, v in axes_raw.items()}
+    axes = {k: _axis_values(v, f"{where}: axes.{k}", k) for k, v in axes_raw.items()}
     if combine == "zip" and len({len(v) for v in axes.values()}) > 1:
         lens = ", ".join(f"{k}: {len(v)}" for k, v in axes.items())
         raise ObjimpError(f"{where}: combine = 'zip' needs axes of one length, got {lens}")
-    for k in PLANT_KEYS:
+    for k in (*PLANT_KEYS, "duration", "T"):
         for i, x in enumerate(axes.get(k, ())):
             _number(x, f"{where}: axes.{k}[{i}]", positive=True)
+    if common.gains_file is not None and GAINS_FILE_TABLE not in raw:
+        raw = {**raw, GAINS_FILE_TABLE: {k: list(v) if isinstance(v, tuple) else v for k, v in common.gains.items()
+                                         if k not in raw.get("gains", {})}}  # fmt: skip
     cfg = SweepConfig(common, combine, axes, raw)
-    _validate_gains(cfg.common, [{k: v for k, v in c.items() if k in GAIN_KEYS} for c in cfg.configurations()], where)
+    configs = cfg.configurations()
+    for c in {static_signature(c) for c in configs}:
+        sig = dict(c)
+        timing = timing_of(common, sig, where)
+        exp = experiment_of(common, sig)
+        if exp.duration < timing.arm_every * _scene_dt(exp):
+            raise ObjimpError(f"{where}: duration {exp.duration} s is shorter than one arm period")
+    _validate_gains(cfg.common, [{k: v for k, v in c.items() if k in GAIN_KEYS} for c in configs], where)
     return cfg
+
+
+def _scene_dt(exp) -> float:
+    from objimp_jax.plant import load_scene
+
+    return load_scene(exp.scene, coulomb_scale=exp.coulomb_scale).dt
 
 
 def _validate_gains(common: Common, overrides: list[dict[str, Any]], where: str) -> None:
@@ -241,8 +393,9 @@ def _validate_gains(common: Common, overrides: list[dict[str, Any]], where: str)
         seen.add(key)
         try:
             paper.make_gains(exp, scene, **o)
-        except ObjimpError as e:
-            raise ObjimpError(f"{where}: {e}" + (f" (configuration {o})" if o else "")) from None
+        except (ObjimpError, TypeError) as e:
+            msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+            raise ObjimpError(f"{where}: gains: {msg}" + (f" (configuration {o})" if o else "")) from None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -288,9 +441,12 @@ def _dist(v: Any, where: str) -> Dist:
     return Dist(kind, low, high)
 
 
-def parse_montecarlo(raw: dict[str, Any], where: str = "montecarlo config") -> MonteCarloConfig:
+def parse_montecarlo(
+    raw: dict[str, Any], where: str = "montecarlo config", base: pathlib.Path | None = None
+) -> MonteCarloConfig:
+    """Validate a parsed Monte Carlo config; ``base`` is the folder ``gains_file`` is relative to."""
     _check_keys(raw, MC_KEYS, where)
-    common = _common(raw, where)
+    common = _common(raw, where, base)
     if "n_worlds" not in raw:
         raise ObjimpError(f"{where}: missing key 'n_worlds'")
     n = _int(raw["n_worlds"], f"{where}: n_worlds")
@@ -300,22 +456,26 @@ def parse_montecarlo(raw: dict[str, Any], where: str = "montecarlo config") -> M
         raise ObjimpError(f"{where}: uncertain: expected a table, got {type(unc).__name__}")
     _check_keys(unc, UNCERTAIN_KEYS, f"{where}: [uncertain]")
     dists = {k: _dist(v, f"{where}: uncertain.{k}") for k, v in unc.items()}
-    for k in ("object_mass_scale", "model_mass_scale"):
+    for k in POSITIVE_UNCERTAIN:
         if k in dists and dists[k].low <= 0:
             raise ObjimpError(f"{where}: uncertain.{k}: low must be positive, got {dists[k].low}")
-    for k in ("wrench_std", "q_std"):
+    for k in NONNEG_UNCERTAIN:
         if k in dists and dists[k].low < 0:
             raise ObjimpError(f"{where}: uncertain.{k}: low must not be negative, got {dists[k].low}")
     _validate_gains(common, [{}], where)
+    if common.gains_file is not None and GAINS_FILE_TABLE not in raw:
+        table = {k: list(v) if isinstance(v, tuple) else v for k, v in common.gains.items()
+                 if k not in raw.get("gains", {})}  # fmt: skip
+        raw = {**raw, GAINS_FILE_TABLE: table}
     return MonteCarloConfig(common, n, seed, dists, raw)
 
 
 def load_sweep(path: str | pathlib.Path) -> SweepConfig:
-    return parse_sweep(load_toml(path), where=str(path))
+    return parse_sweep(load_toml(path), where=str(path), base=pathlib.Path(path).parent)
 
 
 def load_montecarlo(path: str | pathlib.Path) -> MonteCarloConfig:
-    return parse_montecarlo(load_toml(path), where=str(path))
+    return parse_montecarlo(load_toml(path), where=str(path), base=pathlib.Path(path).parent)
 
 
 def fingerprint(raw: dict[str, Any]) -> str:

@@ -3,10 +3,14 @@
 Each world draws its uncertain quantities with ``jax.random`` from the config's seed and
 the world's index (``fold_in(PRNGKey(seed), world)``), so a world's draw does not depend on
 the chunk size or on how many worlds run, and the same config gives identical results.
-What can be uncertain (see :data:`experiments.config.UNCERTAIN_KEYS`): the true object's
-mass and inertia (a factor on the scene's; the plant then differs from the controller's
-model), the controller's nominal object mass and inertia (model mismatch the other way),
-white noise and a constant bias on the wrist force/torque readings, and joint encoder noise.
+What can be uncertain (see :data:`experiments.config.UNCERTAIN_KEYS` and the
+:mod:`experiments.config` docstring): the true object's mass, inertia and centre of mass,
+the grasps' positions and orientations on it, the arm links' masses and inertias and the
+joints' friction (the plant then differs from the controller's nominal models, applied by
+:func:`objimp_jax.perturb.apply`), the controller's nominal object mass and inertia (model
+mismatch the other way), white noise and a constant bias on the wrist force/torque
+readings, joint encoder noise, an actuation delay and a per-window jitter of the control
+instant (:mod:`objimp_jax.rollout`).
 
 Outputs in DIR: ``summary.json`` (``n_worlds``, ``pass_rate`` and its Wilson 95 % interval,
 overall and per bound; quantiles of each metric; counts of diverged worlds — a diverged
@@ -29,13 +33,30 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments import batched
-from experiments.config import UNCERTAIN_KEYS, Dist, MonteCarloConfig, experiment_of, fingerprint
+from experiments.config import (
+    LATENCY_KEYS,
+    UNCERTAIN_KEYS,
+    UNCERTAIN_SHAPES,
+    Dist,
+    MonteCarloConfig,
+    experiment_of,
+    fingerprint,
+    timing_of,
+)
 from experiments.sweep import headline
+from objimp_jax import perturb
 from objimp_jax.errors import ObjimpError
 
 # Wrist torque noise and bias, per N of force noise and bias (N·m per N).
 TORQUE_PER_FORCE = 0.1
 NOISE_STREAM = 1000  # fold_in index of a world's sensor-noise stream
+JITTER_STREAM = 1001  # fold_in index of a world's per-window jitter stream
+# What a world is when the config leaves a quantity out.
+NOMINAL = {
+    "object_mass_scale": 1.0, "model_mass_scale": 1.0, "wrench_std": 0.0, "wrench_bias": 0.0, "q_std": 0.0,
+    "object_com": 0.0, "grasp_pos": 0.0, "grasp_rot": 0.0, "link_mass_scale": 1.0, "damping_scale": 1.0,
+    "frictionloss_scale": 1.0, "control_delay": 0.0, "period_jitter": 0.0,
+}  # fmt: skip
 QUANTILES = (0.0, 0.05, 0.25, 0.5, 0.75, 0.95, 1.0)
 N_WORST = 3
 
@@ -50,17 +71,42 @@ def _draw(d: Dist, key: jax.Array, shape: tuple[int, ...] = ()) -> jax.Array:
     return jnp.clip(d.mean + d.std * jax.random.normal(key, shape), d.low, d.high)
 
 
+def _shape(name: str, k: int) -> tuple[int, ...]:
+    return tuple(k if n == "k" else n for n in UNCERTAIN_SHAPES.get(name, ()))
+
+
 def sample_world(cfg: MonteCarloConfig, k: int, world: int) -> dict[str, np.ndarray]:
-    """The uncertain quantities of one world (nominal where the config leaves one out)."""
+    """The uncertain quantities of one world (nominal where the config leaves one out).
+
+    Each quantity draws from its own stream ``fold_in(world_key, position in
+    UNCERTAIN_KEYS)``; ``control_delay`` and ``period_jitter`` are whole physics steps.
+    """
     kw = world_key(cfg.seed, world)
-    out = {"object_mass_scale": 1.0, "model_mass_scale": 1.0, "wrench_std": 0.0, "q_std": 0.0}
-    out["wrench_bias"] = np.zeros((k, 3))
+    out = {}
     for j, name in enumerate(UNCERTAIN_KEYS):
-        if name not in cfg.uncertain:
-            continue
-        shape = (k, 3) if name == "wrench_bias" else ()
-        out[name] = np.asarray(_draw(cfg.uncertain[name], jax.random.fold_in(kw, j), shape))
+        shape = _shape(name, k)
+        if name in cfg.uncertain:
+            v = np.asarray(_draw(cfg.uncertain[name], jax.random.fold_in(kw, j), shape))
+        else:
+            v = np.full(shape, NOMINAL[name])
+        out[name] = np.rint(v).astype(np.int32) if name in LATENCY_KEYS else v
     return out
+
+
+def jitter_of(cfg: MonteCarloConfig, world: int, amplitude: int, n_windows: int) -> np.ndarray:
+    """(n_windows,) the world's per-window jitter, integers uniform over -J..J (J = amplitude)."""
+    u = jax.random.uniform(jax.random.fold_in(world_key(cfg.seed, world), JITTER_STREAM), (n_windows,))
+    return (np.floor(np.asarray(u) * (2 * amplitude + 1)) - amplitude).astype(np.int32)
+
+
+def has_latency(cfg: MonteCarloConfig) -> bool:
+    return any(k in cfg.uncertain for k in LATENCY_KEYS)
+
+
+def make_runner(cfg: MonteCarloConfig, dtype: Any) -> batched.Runner:
+    """The batched runner of ``cfg``: its experiment, periods and (if drawn) latency."""
+    exp = experiment_of(cfg.common)
+    return batched.Runner(exp, dtype, timing_of(cfg.common, {}), latency=has_latency(cfg))
 
 
 def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -87,13 +133,13 @@ def _run(cfg: MonteCarloConfig, out: pathlib.Path, force: bool, dtype: Any) -> d
     exp = experiment_of(cfg.common)
     fp = fingerprint(cfg.raw)
     batched.prepare_dir(out, cfg.raw, fp, force)
-    runner = batched.Runner(exp, dtype)
+    runner = make_runner(cfg, dtype)
     k = runner.scene.k
     ctrl0 = runner.controller()
     draws = [sample_world(cfg, k, w) for w in range(cfg.n_worlds)]
 
     def run_chunk(idx: np.ndarray) -> dict[str, np.ndarray]:
-        return runner(*world_inputs(cfg, runner, ctrl0, draws, idx))
+        return runner(*world_batch(cfg, runner, ctrl0, draws, idx))
 
     chunk = min(cfg.common.chunk, cfg.n_worlds)
     res, timing = batched.run_chunks(out, cfg.n_worlds, chunk, run_chunk, "montecarlo")
@@ -109,6 +155,7 @@ def _run(cfg: MonteCarloConfig, out: pathlib.Path, force: bool, dtype: Any) -> d
         "seed": cfg.seed,
         **summary,
         "uncertain": {k: vars(v) for k, v in cfg.uncertain.items()},
+        "timing_steps": {"object_every": runner.timing.object_every, "arm_every": runner.timing.arm_every},
         "fingerprint": fp,
         "config": cfg.raw,
         "versions": batched.versions(),
@@ -120,36 +167,62 @@ def _run(cfg: MonteCarloConfig, out: pathlib.Path, force: bool, dtype: Any) -> d
     return doc
 
 
-def world_inputs(cfg: MonteCarloConfig, runner: batched.Runner, ctrl0: Any, draws: list[dict[str, Any]], idx):
-    """Batched inputs of the worlds ``idx``: controllers, object mass factors, noise, keys."""
+def world_batch(cfg: MonteCarloConfig, runner: batched.Runner, ctrl0: Any, draws: Any, idx) -> tuple:
+    """Batched inputs of the worlds ``idx`` for :class:`experiments.batched.Runner`:
+    controllers, plant perturbations, sensor noise, noise keys, and — for a runner with
+    latency — delays (B,) and per-window jitters (B, n_windows)."""
     dtype, b = runner.dtype, len(idx)
+    col = lambda name: jnp.asarray(np.stack([np.asarray(draws[i][name]) for i in idx]), dtype)  # noqa: E731
     ctrls = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (b, *x.shape)), ctrl0)
-    ms = jnp.asarray([draws[i]["model_mass_scale"] for i in idx], dtype)
+    ms = col("model_mass_scale")
     ctrls = ctrls.replace(
         obj=ctrls.obj.replace(mass=ctrls.obj.mass * ms, inertia=ctrls.obj.inertia * ms.reshape(b, 1, 1))
     )
-    f_std = jnp.asarray([draws[i]["wrench_std"] for i in idx], dtype)[:, None]
-    bias = jnp.asarray(np.stack([draws[i]["wrench_bias"] for i in idx]), dtype)
+    f_std = col("wrench_std")[:, None]
+    bias = col("wrench_bias")
     noise = runner.zero_noise().replace(
         wrench_std=f_std * jnp.asarray([1, 1, 1, TORQUE_PER_FORCE, TORQUE_PER_FORCE, TORQUE_PER_FORCE], dtype),
         wrench_bias=jnp.concatenate([bias, TORQUE_PER_FORCE * bias], axis=-1),
-        q_std=jnp.asarray([draws[i]["q_std"] for i in idx], dtype),
+        q_std=col("q_std"),
     )
     keys = jnp.stack([jax.random.fold_in(world_key(cfg.seed, int(i)), NOISE_STREAM) for i in idx])
-    scale = np.array([draws[i]["object_mass_scale"] for i in idx])
-    return ctrls, scale, noise, keys
+    plants = perturb.PlantPerturbation(
+        object_mass_scale=col("object_mass_scale"), object_com=col("object_com"), grasp_pos=col("grasp_pos"),
+        grasp_rot=col("grasp_rot"), link_mass_scale=col("link_mass_scale"), damping_scale=col("damping_scale"),
+        frictionloss_scale=col("frictionloss_scale"),
+    )  # fmt: skip
+    if not runner.latency:
+        return ctrls, plants, noise, keys
+    delay = np.array([int(draws[i]["control_delay"]) for i in idx], np.int32)
+    jitter = np.stack([jitter_of(cfg, int(i), int(draws[i]["period_jitter"]), runner.n_windows) for i in idx])
+    return ctrls, plants, noise, keys, delay, jitter
+
+
+def world_inputs(cfg: MonteCarloConfig, runner: batched.Runner, ctrl0: Any, draws: Any, idx):
+    """Batched inputs of the worlds ``idx`` as (controllers, object mass factors, noise,
+    keys): the part of :func:`world_batch` whose plants differ only by the object's mass."""
+    ctrls, plants, noise, keys = world_batch(cfg, runner, ctrl0, draws, idx)[:4]
+    return ctrls, np.asarray(plants.object_mass_scale), noise, keys
 
 
 def _world_params(cfg: MonteCarloConfig, w: int, d: dict[str, Any]) -> dict[str, Any]:
-    return {
-        "world": w,
-        "seed": cfg.seed,
-        "object_mass_scale": float(d["object_mass_scale"]),
-        "model_mass_scale": float(d["model_mass_scale"]),
-        "wrench_std_N": float(d["wrench_std"]),
-        "wrench_bias_max_N": float(np.max(np.abs(d["wrench_bias"]))),
-        "q_std_rad": float(d["q_std"]),
-    }
+    """One row of ``results.csv``: the world's draws (a multi-component draw by its extreme
+    components; ``worst_*.json`` keeps every component)."""
+    out: dict[str, Any] = {"world": w, "seed": cfg.seed}
+    out["object_mass_scale"] = float(d["object_mass_scale"])
+    out["model_mass_scale"] = float(d["model_mass_scale"])
+    out["wrench_std_N"] = float(d["wrench_std"])
+    out["wrench_bias_max_N"] = float(np.max(np.abs(d["wrench_bias"])))
+    out["q_std_rad"] = float(d["q_std"])
+    for a, v in zip("xyz", np.asarray(d["object_com"]), strict=True):
+        out[f"object_com_{a}_m"] = float(v)
+    out["grasp_pos_max_m"] = float(np.max(np.abs(d["grasp_pos"])))
+    out["grasp_rot_max_rad"] = float(np.max(np.abs(d["grasp_rot"])))
+    for name in ("link_mass_scale", "damping_scale", "frictionloss_scale"):
+        out[f"{name}_min"], out[f"{name}_max"] = float(np.min(d[name])), float(np.max(d[name]))
+    out["control_delay_steps"] = int(d["control_delay"])
+    out["period_jitter_steps"] = int(d["period_jitter"])
+    return out
 
 
 def summarize(cols: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -204,6 +277,7 @@ def _write_worst(cfg, kind, cols, params, draws, out: pathlib.Path) -> None:
             "replay": "world w of this config: keys fold_in(PRNGKey(seed), w); draws in 'parameters'",
             "parameters": params[w],
             "wrench_bias_N": draws[w]["wrench_bias"],
+            "draws": draws[w],
             "metrics": {k: cols[k][w] for k in batched.ordered(cols)},
             "config": cfg.raw,
         }
@@ -245,7 +319,7 @@ def replay(path: str | pathlib.Path, out: str | pathlib.Path) -> dict[str, Any]:
     rollout and write what ``objimp reproduce`` writes (trajectory, metrics, figure), plus
     ``replay.json`` with the world's parameters. Returns the reproduce-style result."""
     from experiments import config, reproduce
-    from objimp_jax import plant, rollout
+    from objimp_jax import rollout
 
     p = pathlib.Path(path)
     try:
@@ -258,15 +332,15 @@ def replay(path: str | pathlib.Path, out: str | pathlib.Path) -> dict[str, Any]:
         raise ObjimpError(f"{p}: world {w} is not one of the config's {cfg.n_worlds} worlds")
     with batched.precision(cfg.common.precision) as dtype:
         exp = experiment_of(cfg.common)
-        runner = batched.Runner(exp, dtype)
+        runner = make_runner(cfg, dtype)
         draw = sample_world(cfg, runner.scene.k, w)
-        ctrls, scale, noise, keys = world_inputs(cfg, runner, runner.controller(), {w: draw}, [w])
-        one = jax.tree_util.tree_map(lambda x: x[0], (ctrls, noise, keys))
-        n_windows = runner.n_windows_for(exp)
-        run = jax.jit(rollout.make_mjx_rollout(runner.scene, runner.timing, n_windows))
+        inputs = world_batch(cfg, runner, runner.controller(), {w: draw}, [w])
+        ctrl, pert, noise, key, *lat = jax.tree_util.tree_map(lambda x: x[0], inputs)
+        run = jax.jit(rollout.make_mjx_rollout(runner.scene, runner.timing, runner.n_windows))
         t0 = time.perf_counter()
-        mx = plant.scale_object(runner.mx, runner.scene, jnp.asarray(scale[0], dtype))
-        args = (mx, runner.d0, one[0], runner.task, one[1], one[2])
+        mx = perturb.apply(runner.mx, runner.scene, pert)
+        d0 = runner.d0.replace(qpos=perturb.held_home(runner.scene, runner.d0.qpos, pert))
+        args = (mx, d0, ctrl, runner.task, noise, key, *lat)
         exe = run.lower(*args).compile()
         t1 = time.perf_counter()
         res = jax.block_until_ready(exe(*args))

@@ -1,6 +1,10 @@
 """``objimp sweep CONFIG --out DIR``: a grid (or zip) of gains and plant parameters, run as
 batched MJX rollouts of one experiment.
 
+Configurations that differ in a static axis (control periods, durations) or ``variant``
+are grouped (:func:`groups`): each group runs as its own batched rollout, in chunks of its
+own (groups with equal periods and horizon share one compilation).
+
 Outputs in DIR: ``results.csv`` (one row per configuration: its parameters, every metric,
 a ``pass_*`` column per bound and ``pass``), ``sweep.json`` (config, versions, timings),
 ``sweep.png`` (a heat map for two swept axes, lines for one) and ``chunks/`` (the resumable
@@ -18,12 +22,37 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments import batched
-from experiments.config import GAIN_KEYS, SweepConfig, experiment_of, fingerprint
+from experiments.config import (
+    GAIN_KEYS,
+    STATIC_KEYS,
+    SweepConfig,
+    experiment_of,
+    fingerprint,
+    static_signature,
+    timing_of,
+)
 
 
 def run_sweep(cfg: SweepConfig, out: str | pathlib.Path, force: bool = False) -> dict[str, Any]:
     with batched.precision(cfg.common.precision) as dtype:
         return _run(cfg, pathlib.Path(out), force, dtype)
+
+
+def groups(configs: list[dict[str, Any]]) -> dict[tuple, list[int]]:
+    """Configuration indices by static signature, in order of first appearance."""
+    out: dict[tuple, list[int]] = {}
+    for i, c in enumerate(configs):
+        out.setdefault(static_signature(c), []).append(i)
+    return out
+
+
+def group_chunks(configs: list[dict[str, Any]], chunk: int) -> list[np.ndarray]:
+    """Padded chunks (see :func:`experiments.batched.padded_chunks`) that never mix groups."""
+    out = []
+    for members in groups(configs).values():
+        m = np.asarray(members)
+        out += [m[idx] for idx in batched.padded_chunks(len(m), chunk)]  # one shape: one compilation
+    return out
 
 
 def _run(cfg: SweepConfig, out: pathlib.Path, force: bool, dtype: Any) -> dict[str, Any]:
@@ -35,20 +64,29 @@ def _run(cfg: SweepConfig, out: pathlib.Path, force: bool, dtype: Any) -> dict[s
     configs = cfg.configurations()
     fp = fingerprint(cfg.raw)
     batched.prepare_dir(out, cfg.raw, fp, force)
-    runner = batched.Runner(exp, dtype)
-    noise0 = runner.zero_noise()
+    runners: dict[tuple, batched.Runner] = {}
+
+    def runner_for(c: dict[str, Any]) -> batched.Runner:
+        sig = tuple((k, v) for k, v in static_signature(c) if k in STATIC_KEYS)
+        if sig not in runners:
+            o = dict(sig)
+            runners[sig] = batched.Runner(experiment_of(cfg.common, o), dtype, timing_of(cfg.common, o))
+        return runners[sig]
 
     def run_chunk(idx: np.ndarray) -> dict[str, np.ndarray]:
+        runner = runner_for(configs[idx[0]])
         ctrls = batched.stack(
             [runner.controller(**{k: v for k, v in configs[i].items() if k in GAIN_KEYS}) for i in idx]
         )
         scale = np.array([configs[i].get("object_mass_scale", 1.0) for i in idx])
+        noise0 = runner.zero_noise()
         noise = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (len(idx), *x.shape)), noise0)
         keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(0), i))(jnp.asarray(idx))
         return runner(ctrls, scale, noise, keys)
 
     chunk = min(cfg.common.chunk, len(configs))
-    res, timing = batched.run_chunks(out, len(configs), chunk, run_chunk, "sweep")
+    chunks = group_chunks(configs, chunk)
+    res, timing = batched.run_chunks(out, len(configs), chunk, run_chunk, "sweep", chunks=chunks)
     cols = batched.flat_columns(res)
     batched.write_csv(out / "results.csv", configs, cols)
     n_pass = int(np.sum(cols["pass"]))
@@ -67,7 +105,8 @@ def _run(cfg: SweepConfig, out: pathlib.Path, force: bool, dtype: Any) -> dict[s
         "versions": batched.versions(),
         "timings": {
             **timing,
-            "compile_s": runner.compile_s,
+            "compile_s": sum(r.compile_s for r in runners.values()),
+            "groups": len(groups(configs)),
             "total_s": time.perf_counter() - t_start,
         },
     }

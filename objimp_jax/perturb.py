@@ -8,6 +8,13 @@ function is traced (no Python branching on values), so :func:`apply` vmaps over 
 :class:`PlantPerturbation` s, one plant per world. :func:`nominal` is the identity: the
 model it gives is the scene's, bit for bit.
 
+Moved grasps also move the plant's start: :func:`held_home` turns each arm's joints so
+that the hands hold the object at its home pose *with the moved grasps* (the welds hold
+at t = 0), as a real plant whose grasps differ from the model starts; the controller then
+only misjudges where it holds the object. (Starting from the nominal home instead, the
+violated welds would snap shut in the first milliseconds: a transient of the simulation
+setup, not of the law.)
+
 What stays nominal: MuJoCo's constant quantities derived from masses at compile time
 (``body_invweight0``, ``dof_invweight0``, ``body_subtreemass``) set only the constraint
 solver's regularisation and subtree sensors, not the dynamics, and are left as compiled.
@@ -20,11 +27,14 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 from jax import Array
 
+from objimp_jax import arm as arm_model
+from objimp_jax import se3
 from objimp_jax._pytree import pytree_dataclass
 from objimp_jax.errors import ObjimpError
 from objimp_jax.plant import Scene, scale_object
@@ -188,6 +198,65 @@ def scale_friction(mx: Any, scene: Scene, damping: Array, frictionloss: Array) -
     )
 
 
+@dataclasses.dataclass(frozen=True)
+class _HomeFrames:
+    """Static frames of the home pose: the object, and per arm the welded hand body's
+    origin and the tool (wrist sensor) frame."""
+
+    R_obj: np.ndarray
+    hand_origin: np.ndarray  # (k, 3)
+    q0: np.ndarray  # (k, 6)
+    qpos_adr: np.ndarray  # (k, 6)
+
+
+def _home_frames(scene: Scene) -> _HomeFrames:
+    m = scene.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = scene.home_qpos
+    mujoco.mj_kinematics(m, d)
+    hands = []
+    for g in _grasp_eqs(scene):
+        if g is None:
+            hands.append(np.zeros(3))
+            continue
+        a, b = int(m.eq_obj1id[g.eq]), int(m.eq_obj2id[g.eq])
+        hands.append(d.xpos[b if a == scene.obj_body else a].copy())
+    qadr = np.stack([a.qpos_adr for a in scene.arms])
+    return _HomeFrames(d.xmat[scene.obj_body].reshape(3, 3).copy(), np.stack(hands), scene.home_qpos[qadr], qadr)
+
+
+NEWTON_STEPS = 3
+
+
+def held_home(scene: Scene, qpos: Array, p: PlantPerturbation) -> Array:
+    """The home ``qpos`` with every arm's joints turned so that its hand holds the object
+    (at its home pose) through the moved grasp of ``p``: ``NEWTON_STEPS`` Newton steps on
+    the tool pose with the arm's kinematics (the plant's, which no perturbation changes).
+    Without grasp offsets it returns ``qpos`` itself."""
+    h = _home_frames(scene)
+    dt = qpos.dtype
+    R_obj = jnp.asarray(h.R_obj, dt)
+    eqs = _grasp_eqs(scene)
+    for i in range(scene.k):
+        if eqs[i] is None:
+            continue
+        params = jax.tree_util.tree_map(lambda x, i=i: jnp.asarray(x[i], dt), scene.arm_params)
+        q0 = jnp.asarray(h.q0[i], dt)
+        R0, p0 = arm_model.fk(params, q0)
+        c = jnp.asarray(h.hand_origin[i], dt)
+        dR = se3.so3_exp(R_obj @ p.grasp_rot[i].astype(dt))
+        p_d = c + R_obj @ p.grasp_pos[i].astype(dt) + dR @ (p0 - c)
+        R_d = dR @ R0
+        q = q0
+        for _ in range(NEWTON_STEPS):
+            R, pos = arm_model.fk(params, q)
+            e = jnp.concatenate([R.T @ (p_d - pos), se3.so3_log(R.T @ R_d)])
+            q = q + jnp.linalg.solve(arm_model.body_jacobian(params, q), e)
+        moved = jnp.any(p.grasp_pos[i] != 0) | jnp.any(p.grasp_rot[i] != 0)
+        qpos = qpos.at[h.qpos_adr[i]].set(jnp.where(moved, q, qpos[h.qpos_adr[i]]))
+    return qpos
+
+
 def apply(mx: Any, scene: Scene, p: PlantPerturbation) -> Any:
     """The plant of one world: every perturbation of ``p`` applied to the MJX model ``mx``."""
     mx = scale_object(mx, scene, p.object_mass_scale)
@@ -200,6 +269,7 @@ def apply(mx: Any, scene: Scene, p: PlantPerturbation) -> Any:
 __all__ = [
     "PlantPerturbation",
     "apply",
+    "held_home",
     "nominal",
     "offset_grasps",
     "quat_exp",

@@ -15,6 +15,12 @@ longer than the arm period, at most one object tick falls in a window: its measu
 captured at its step and the object module runs on it at the start of the next window,
 before the arm module reads its output there — the same order of events as the C loop,
 which runs tick by tick.
+
+Actuation latency (MJX loop only). The torques an arm tick computes are applied at once by
+default. With a ``delay`` (physics steps) and a per-window ``jitter`` (physics steps), the
+torques of a window's tick reach the motors only from step ``lag = clip(delay + jitter,
+0, arm_every - 1)`` of that window; the previous torques are held before: a computation
+and bus delay, and a tick instant that wanders from its nominal period.
 """
 
 from __future__ import annotations
@@ -311,8 +317,27 @@ def make_mjx_rollout(scene: Scene, timing: Timing, n_windows: int) -> Callable[.
     def sense_d(d):
         return sense(scene, d.qpos, d.qvel, d.sensordata)
 
-    def run(mx, d0, ctrl: Controller, task: Any, noise: SensorNoise | None = None, key: Array | None = None) -> Rollout:
-        """One world. ``noise`` (with ``key``) corrupts what the controller reads."""
+    def run(
+        mx,
+        d0,
+        ctrl: Controller,
+        task: Any,
+        noise: SensorNoise | None = None,
+        key: Array | None = None,
+        delay: Array | None = None,
+        jitter: Array | None = None,
+    ) -> Rollout:
+        """One world. ``noise`` (with ``key``) corrupts what the controller reads; ``delay``
+        (() int, physics steps) and ``jitter`` ((n_windows,) int, physics steps) delay the
+        application of each arm tick's torques (module docstring); without either, torques
+        apply at the tick."""
+        latency = delay is not None or jitter is not None
+        if latency:
+            delay = jnp.zeros((), jnp.int32) if delay is None else jnp.asarray(delay, jnp.int32)
+            jitter = jnp.zeros(n_windows, jnp.int32) if jitter is None else jnp.asarray(jitter, jnp.int32)
+            lags = jnp.clip(delay + jitter, 0, n_inner - 1)
+        else:
+            lags = jnp.zeros(n_windows, jnp.int32)
 
         def read(d, step):
             s = sense_d(d)
@@ -320,7 +345,7 @@ def make_mjx_rollout(scene: Scene, timing: Timing, n_windows: int) -> Callable[.
 
         def window(carry, xs):
             d, cs, pending, pend_t, has_pending = carry
-            j, off = xs
+            j, off, lag = xs
             t0 = (j * n_inner).astype(d.qpos.dtype) * dt
             s_true, s_now = read(d, j * n_inner)
             # Object tick: the one captured in the last window, or one falling right now.
@@ -331,10 +356,15 @@ def make_mjx_rollout(scene: Scene, timing: Timing, n_windows: int) -> Callable[.
             cs = jax.tree_util.tree_map(lambda a, b: jnp.where(run_obj, a, b), cs_new, cs)
             cs = arm_tick(ctrl, cs, s_now)
             rec = record(scene, task, cs, s_true, d.site_xpos, d.site_xmat, t0)
-            d = d.replace(ctrl=d.ctrl.at[act].set(cs.tau.reshape(-1).astype(d.ctrl.dtype)))
+            tau_new = cs.tau.reshape(-1).astype(d.ctrl.dtype)
+            tau_old = d.ctrl[act]
+            if not latency:
+                d = d.replace(ctrl=d.ctrl.at[act].set(tau_new))
 
             def inner(c, i):
                 d, pending, pend_t = c
+                if latency:
+                    d = d.replace(ctrl=d.ctrl.at[act].set(jnp.where(i >= lag, tau_new, tau_old)))
                 capture = (i == off) & (off > 0)
                 _, s_i = read(d, j * n_inner + i)
                 pending = jax.tree_util.tree_map(lambda a, b: jnp.where(capture, a, b), s_i, pending)
@@ -345,11 +375,18 @@ def make_mjx_rollout(scene: Scene, timing: Timing, n_windows: int) -> Callable[.
             bad = _diverged(d.qpos, d.qvel, rec)
             return (d, cs, pending, pend_t, off > 0), (rec, bad)
 
-        for _ in range(PRIME_PASSES):
-            cs = prime(ctrl, task, read(d0, 0)[1])
-            d0 = mjx.forward(mx, d0.replace(ctrl=d0.ctrl.at[act].set(cs.tau.reshape(-1).astype(d0.ctrl.dtype))))
+        def prime_pass(_, c):
+            d, _cs = c
+            cs = prime(ctrl, task, read(d, 0)[1])
+            return mjx.forward(mx, d.replace(ctrl=d.ctrl.at[act].set(cs.tau.reshape(-1).astype(d.ctrl.dtype)))), cs
+
+        # A loop, not an unrolled Python one: the passes are traced (and compiled) once. The
+        # loop's carry takes the dtypes mjx.forward gives (some index fields widen).
+        like = jax.eval_shape(mjx.forward, mx, d0)
+        d0 = jax.tree_util.tree_map(lambda x, t: jnp.asarray(x, t.dtype), d0, like)
+        d0, cs = jax.lax.fori_loop(0, PRIME_PASSES, prime_pass, (d0, init_controller_state(ctrl, task)))
         carry = (d0, cs, read(d0, 0)[1], jnp.zeros((), d0.qpos.dtype), jnp.zeros((), bool))
-        (_, cs, _, _, _), (recs, bad) = jax.lax.scan(window, carry, (jnp.arange(n_windows), offsets))
+        (_, cs, _, _, _), (recs, bad) = jax.lax.scan(window, carry, (jnp.arange(n_windows), offsets, lags))
         return Rollout(records=recs, diverged=jnp.any(bad), near_singular=cs.near_singular, saturated=cs.saturated)
 
     return run

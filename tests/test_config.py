@@ -191,3 +191,147 @@ def test_replay_refuses_a_file_that_is_not_a_worst_world(tmp_path, capsys):
     assert cli.main(["replay", str(out_of_range), "--out", str(tmp_path / "out")]) == 2
     assert "world 99 is not one of the config's 8 worlds" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+# ------------------------------------------------------------- gains_file, static axes, draws
+
+TUNED = """
+# written by the tuner
+[gains]
+kv = 25.0
+int_kp = 0.3
+"""
+
+
+def test_gains_file_is_the_base_and_the_configs_gains_override_it(tmp_path):
+    _write(tmp_path, TUNED, "tuned.toml")
+    sub = tmp_path / "cfg"
+    sub.mkdir()
+    text = MC.replace("seed = 3", 'seed = 3\ngains_file = "../tuned.toml"\n[gains]\nint_kp = 0.4')
+    c = config.load_montecarlo(_write(sub, text))
+    assert c.common.gains == {"kv": 25.0, "int_kp": 0.4}
+    assert config.experiment_of(c.common).gains["kv"] == 25.0
+    # The stored config carries the file's table: it parses again without the file.
+    (tmp_path / "tuned.toml").unlink()
+    again = config.parse_montecarlo(json.loads(json.dumps(c.raw)), base=tmp_path / "elsewhere")
+    assert again.common.gains == c.common.gains and config.fingerprint(again.raw) == config.fingerprint(c.raw)
+
+
+@pytest.mark.parametrize(
+    ("tuned", "message"),
+    [
+        (None, "no such file"),
+        (TUNED.replace("kv =", "kvv ="), "tuned.toml: [gains]: unknown key 'kvv'; did you mean 'kv'?"),
+        (TUNED.replace("[gains]", "[gain]"), "has no [gains] table"),
+        (TUNED.replace("int_kp = 0.3", "ideal_mass = -1.0"), "ideal_mass: must be positive"),
+        (TUNED.replace("kv = 25.0", "kv = = 2"), "malformed TOML"),
+    ],
+)
+def test_gains_file_errors_are_one_line(tmp_path, capsys, tuned, message):
+    if tuned is not None:
+        _write(tmp_path, tuned, "tuned.toml")
+    p = _write(tmp_path, SWEEP.replace("chunk = 2", 'chunk = 2\ngains_file = "tuned.toml"'))
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(p), "--out", str(out)]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if "objimp" in line]
+    assert len(err) == 1 and message in err[0], err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda s: s.replace("kv = [10.0, 20.0]", "arm_every = [17, 0]"), "arm_every[1]: must be at least 1"),
+        (lambda s: s.replace("kv = [10.0, 20.0]", "arm_every = [17, 30]"), "object_every (22) must not be shorter"),
+        (lambda s: s.replace("kv = [10.0, 20.0]", "object_every = [22.5]"), "expected an integer"),
+        (lambda s: s.replace("kv = [10.0, 20.0]", "T = [0.1, -0.1]"), "T[1]: must be positive"),
+        (lambda s: s.replace("kv = [10.0, 20.0]", "duration = [0.1, 0.0001]"), "shorter than one arm period"),
+        (lambda s: s.replace("kv = [10.0, 20.0]", "variant = [1, 2]"), "variant[0]: expected a string"),
+        (lambda s: s.replace("chunk = 2", "chunk = 2\n[gains]\nvariant = 3"), "gains.variant: expected a string"),
+        (lambda s: s.replace("chunk = 2", "chunk = 2\narm_every = 30"), "must not be shorter than arm_every"),
+    ],
+)
+def test_static_axis_errors(tmp_path, edit, message):
+    with pytest.raises(ObjimpError) as e:
+        config.load_sweep(_write(tmp_path, edit(SWEEP)))
+    assert message in str(e.value) and "\n" not in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize(
+    ("line", "message"),
+    [
+        ("link_mass_scale = {low = 0.0, high = 1.1}", "link_mass_scale: low must be positive"),
+        ("control_delay = {low = -1, high = 2}", "control_delay: low must not be negative"),
+        ("damping_scale = {low = -0.5, high = 1.0}", "damping_scale: low must not be negative"),
+        ("grasp_rott = {low = 0.0, high = 0.1}", "did you mean 'grasp_rot'?"),
+    ],
+)
+def test_new_uncertain_quantities_are_validated(tmp_path, line, message):
+    with pytest.raises(ObjimpError) as e:
+        config.load_montecarlo(_write(tmp_path, MC + line + "\n"))
+    assert message in str(e.value) and "\n" not in str(e.value)
+
+
+NEW_UNCERTAIN = """object_com = {low = -0.005, high = 0.005}
+grasp_pos = {low = -0.001, high = 0.001}
+grasp_rot = {dist = "normal", mean = 0.0, std = 0.01, low = -0.02, high = 0.02}
+link_mass_scale = {low = 0.9, high = 1.1}
+damping_scale = {low = 0.5, high = 1.5}
+control_delay = {low = 0, high = 4}
+period_jitter = {low = 0, high = 3}
+"""
+
+
+def test_new_draws_have_their_shapes_and_bounds_and_leave_the_others_alone():
+    plain = config.parse_montecarlo(config.tomllib.loads(MC))
+    full = config.parse_montecarlo(config.tomllib.loads(MC + NEW_UNCERTAIN))
+    shapes = {"object_com": (3,), "grasp_pos": (2, 3), "grasp_rot": (2, 3), "link_mass_scale": (2, 6)}
+    delays = set()
+    for w in range(16):
+        a, b = montecarlo.sample_world(plain, 2, w), montecarlo.sample_world(full, 2, w)
+        for k in ("object_mass_scale", "wrench_bias", "q_std"):
+            np.testing.assert_array_equal(a[k], b[k])  # own streams: unchanged by the new ones
+        for k, s in shapes.items():
+            assert b[k].shape == s and not np.all(b[k] == a[k])
+        for k, d in full.uncertain.items():
+            assert np.all(b[k] >= d.low) and np.all(b[k] <= d.high), k
+        assert a["control_delay"] == 0 and np.all(a["link_mass_scale"] == 1.0)
+        assert b["control_delay"].dtype == np.int32
+        delays.add(int(b["control_delay"]))
+        np.testing.assert_array_equal(montecarlo.sample_world(full, 2, w)["grasp_rot"], b["grasp_rot"])
+    assert delays == {0, 1, 2, 3, 4}
+
+
+def test_jitter_draws_are_deterministic_integers_within_their_amplitude():
+    c = config.parse_montecarlo(config.tomllib.loads(MC + NEW_UNCERTAIN))
+    j = montecarlo.jitter_of(c, 5, 3, 400)
+    np.testing.assert_array_equal(j, montecarlo.jitter_of(c, 5, 3, 400))
+    assert set(j.tolist()) == set(range(-3, 4))
+    assert not np.array_equal(j, montecarlo.jitter_of(c, 6, 3, 400))
+    assert not np.any(montecarlo.jitter_of(c, 5, 0, 50))
+
+
+def test_static_axes_group_configurations_and_results_come_back_in_order(tmp_path):
+    from experiments import sweep
+
+    text = SWEEP.replace("kv = [10.0, 20.0]", "T = [0.05, 0.08]\narm_every = [17, 11]")
+    c = config.parse_sweep(config.tomllib.loads(text))
+    configs = c.configurations()
+    assert len(configs) == 12
+    g = sweep.groups(configs)
+    assert len(g) == 4 and all(len(v) == 3 for v in g.values())
+    chunks = sweep.group_chunks(configs, 2)
+    for idx in chunks:  # a chunk never mixes groups
+        assert len({config.static_signature(configs[i]) for i in idx}) == 1 and len(idx) == 2
+    calls = []
+
+    def fake(idx):
+        calls.append(idx)
+        return {"v": 10.0 * idx}
+
+    res, t = batched.run_chunks(tmp_path, len(configs), 2, fake, "test", chunks=chunks)
+    np.testing.assert_array_equal(res["v"], 10.0 * np.arange(12))
+    assert t["chunks"] == len(chunks) == 8
+    res2, t2 = batched.run_chunks(tmp_path, len(configs), 2, fake, "test", chunks=chunks)
+    assert t2["chunks_run"] == 0 and len(calls) == 8
+    np.testing.assert_array_equal(res2["v"], res["v"])

@@ -119,6 +119,25 @@ def test_grasp_offset_moves_the_weld_target_by_the_offset(scene, mx):
     np.testing.assert_allclose(np.linalg.norm(moved[3:]), np.sin(np.linalg.norm(drot[0]) / 2), rtol=1e-3)
 
 
+def test_moved_grasps_start_held(scene, mx):
+    """The plant starts with its hands where the moved grasps put them: every weld holds at
+    t = 0 (the C engine's residual), the object has not moved; no offset, no change."""
+    p = perturb.nominal(scene, jnp.float64).replace(
+        grasp_pos=jnp.array([[0.0004, -0.0003, 0.0002], [-0.0002, 0.0001, 0.0005]]),
+        grasp_rot=jnp.array([[0.004, -0.002, 0.003], [0.0, 0.003, -0.004]]),
+    )
+    q0 = jnp.asarray(scene.home_qpos)
+    q = np.asarray(jax.jit(lambda p: perturb.held_home(scene, q0, p))(p))
+    m_c = _c_copy(scene, perturb.apply(mx, scene, p))
+    for g in perturb._grasp_eqs(scene):
+        before, after = _weld_error(m_c, scene.home_qpos, g.eq), _weld_error(m_c, q, g.eq)
+        assert np.abs(before).max() > 1e-4 and np.abs(after).max() < 1e-9, (before, after)
+    obj = np.arange(scene.obj_qpos_adr, scene.obj_qpos_adr + 7)
+    np.testing.assert_array_equal(q[obj], scene.home_qpos[obj])
+    assert 1e-4 < np.abs(q - scene.home_qpos).max() < 0.05
+    np.testing.assert_array_equal(perturb.held_home(scene, q0, perturb.nominal(scene, jnp.float64)), q0)
+
+
 def test_link_masses_change_the_mass_matrix_as_the_c_engine_does(scene, mx):
     rng = np.random.default_rng(0)
     f = jnp.asarray(rng.uniform(0.7, 1.4, (scene.k, perturb.N_LINKS)))

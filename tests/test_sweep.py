@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from experiments import config, montecarlo, sweep
+from experiments import batched, config, montecarlo, sweep
 
 pytestmark = pytest.mark.slow
 
@@ -99,3 +99,86 @@ def test_montecarlo_summary_and_determinism(tmp_path):
     assert _rows(tmp_path / "b" / "results.csv") == rows
     s = json.loads((tmp_path / "a" / "summary.json").read_text())
     assert np.isclose(s["pass_rate"], a["pass_rate"])
+
+
+def test_a_static_axis_runs_in_groups_on_the_shared_compilation(swept, tmp_path):
+    _, out0, _ = swept
+    base = {float(r["object_mass_scale"]): r for r in _rows(out0 / "results.csv")}
+    text = COMMON + "[axes]\nobject_mass_scale = [1.0, 1.3]\nT = [0.05, 0.03]\n"
+    doc = sweep.run_sweep(config.parse_sweep(config.tomllib.loads(text)), tmp_path)
+    assert doc["timings"]["groups"] == 2 and doc["timings"]["compile_s"] == 0.0  # one executable for both
+    rows = _rows(tmp_path / "results.csv")
+    assert [(float(r["object_mass_scale"]), float(r["T"])) for r in rows] == [
+        (1.0, 0.05),
+        (1.0, 0.03),
+        (1.3, 0.05),
+        (1.3, 0.03),
+    ]
+    metrics = [k for k in rows[0] if k not in ("object_mass_scale", "T")]
+    for r in (rows[0], rows[2]):  # T = 0.05 is the [move]'s own: the first sweep's rows, exactly
+        assert {k: r[k] for k in metrics} == {k: base[float(r["object_mass_scale"])][k] for k in metrics}
+    # The faster move lags its command more.
+    assert float(rows[1]["pos_err_max_m_z"]) > float(rows[0]["pos_err_max_m_z"])
+    assert float(rows[3]["pos_err_max_m_z"]) > float(rows[2]["pos_err_max_m_z"])
+
+
+def _mc(extra: str = "", n: int = 2):
+    text = COMMON.replace("chunk = 2", f"chunk = 2\nn_worlds = {n}\nseed = 7")
+    text += "[uncertain]\nobject_mass_scale = {low = 0.8, high = 1.3}\n" + extra
+    return config.parse_montecarlo(config.tomllib.loads(text))
+
+
+NO_LATENCY = "control_delay = {low = 0, high = 0}\nperiod_jitter = {low = 0, high = 0}\n"
+
+
+def test_zero_latency_is_the_rollout_without_latency(tmp_path):
+    plain = montecarlo.run_montecarlo(_mc(), tmp_path / "a")  # the sweep's compiled rollout
+    zero = montecarlo.run_montecarlo(_mc(NO_LATENCY), tmp_path / "b")  # one with latency, at zero
+    assert plain["n_worlds"] == zero["n_worlds"] == 2
+    assert _rows(tmp_path / "a" / "results.csv") == _rows(tmp_path / "b" / "results.csv")
+
+
+def test_latency_delays_the_torques(tmp_path):
+    cfg = _mc(NO_LATENCY)
+    with batched.precision("float64") as dtype:
+        runner = montecarlo.make_runner(cfg, dtype)
+        draw = montecarlo.sample_world(cfg, runner.scene.k, 0)
+        ctrls, plants, noise, keys, _, _ = montecarlo.world_batch(
+            cfg, runner, runner.controller(), [draw, draw], [0, 1]
+        )
+        n = runner.n_windows
+
+        def run(delay, jitter):
+            return runner(ctrls, plants, noise, keys, np.asarray(delay), np.asarray(jitter))
+
+        zero = run([0, 0], np.zeros((2, n)))
+        # A delay of 5 steps is a jitter of +5 in every window; lags clip to the window.
+        five = run([5, 0], np.stack([np.zeros(n), np.full(n, 5)]))
+        clipped = run([16, 40], np.stack([np.zeros(n), np.full(n, -3)]))
+    for m in (five, clipped, zero):
+        for k, v in m.items():
+            np.testing.assert_array_equal(v[0], v[1], err_msg=k)  # the two worlds are one plant
+    # Holding the old torques for part of every window changes the motion.
+    for k in ("pos_err_max_m", "int_force_max_N"):
+        assert np.max(np.abs(five[k][0] - zero[k][0])) > 1e-3 * np.max(np.abs(zero[k][0])), k
+        assert not np.array_equal(clipped[k][0], five[k][0]), k
+
+
+def test_montecarlo_with_every_new_uncertainty_is_deterministic(tmp_path):
+    extra = """object_com = {low = -0.002, high = 0.002}
+grasp_pos = {low = -0.0002, high = 0.0002}
+grasp_rot = {low = -0.002, high = 0.002}
+link_mass_scale = {low = 0.97, high = 1.03}
+damping_scale = {low = 0.8, high = 1.2}
+control_delay = {low = 0, high = 3}
+period_jitter = {low = 0, high = 2}
+"""
+    cfg = _mc(extra)
+    a = montecarlo.run_montecarlo(cfg, tmp_path / "a")
+    montecarlo.run_montecarlo(cfg, tmp_path / "b")
+    rows = _rows(tmp_path / "a" / "results.csv")
+    assert rows == _rows(tmp_path / "b" / "results.csv") and a["n_worlds"] == 2
+    assert all(np.isfinite(float(r["pos_err_max_m_z"])) for r in rows)
+    assert len({r["control_delay_steps"] for r in rows} | {r["grasp_pos_max_m"] for r in rows}) > 2
+    worst = json.loads((tmp_path / "a" / "worst_1.json").read_text())
+    assert len(worst["draws"]["link_mass_scale"]) == 2 and len(worst["draws"]["link_mass_scale"][0]) == 6
