@@ -167,6 +167,12 @@ def _run(cfg: MonteCarloConfig, out: pathlib.Path, force: bool, dtype: Any) -> d
     return doc
 
 
+# Uncertain quantities that need world_batch (a perturbed plant or latency), not world_inputs.
+PLANT_ONLY_IN_BATCH = (
+    "object_com", "grasp_pos", "grasp_rot", "link_mass_scale", "damping_scale", "frictionloss_scale", *LATENCY_KEYS,
+)  # fmt: skip
+
+
 def world_batch(cfg: MonteCarloConfig, runner: batched.Runner, ctrl0: Any, draws: Any, idx) -> tuple:
     """Batched inputs of the worlds ``idx`` for :class:`experiments.batched.Runner`:
     controllers, plant perturbations, sensor noise, noise keys, and — for a runner with
@@ -200,7 +206,11 @@ def world_batch(cfg: MonteCarloConfig, runner: batched.Runner, ctrl0: Any, draws
 
 def world_inputs(cfg: MonteCarloConfig, runner: batched.Runner, ctrl0: Any, draws: Any, idx):
     """Batched inputs of the worlds ``idx`` as (controllers, object mass factors, noise,
-    keys): the part of :func:`world_batch` whose plants differ only by the object's mass."""
+    keys): the part of :func:`world_batch` whose plants differ only by the object's mass.
+    A config with other plant uncertainties or latency is refused (they would be dropped)."""
+    dropped = [k for k in cfg.uncertain if k in PLANT_ONLY_IN_BATCH]
+    if dropped:
+        raise ObjimpError(f"uncertain {', '.join(dropped)}: not supported here (only with the batched Monte Carlo)")
     ctrls, plants, noise, keys = world_batch(cfg, runner, ctrl0, draws, idx)[:4]
     return ctrls, np.asarray(plants.object_mass_scale), noise, keys
 

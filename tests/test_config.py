@@ -335,3 +335,9 @@ def test_static_axes_group_configurations_and_results_come_back_in_order(tmp_pat
     res2, t2 = batched.run_chunks(tmp_path, len(configs), 2, fake, "test", chunks=chunks)
     assert t2["chunks_run"] == 0 and len(calls) == 8
     np.testing.assert_array_equal(res2["v"], res["v"])
+
+
+def test_the_mass_only_world_inputs_refuse_what_they_would_drop():
+    c = config.parse_montecarlo(config.tomllib.loads(MC + "grasp_pos = {low = -0.001, high = 0.001}\n"))
+    with pytest.raises(ObjimpError, match="grasp_pos: not supported here"):
+        montecarlo.world_inputs(c, None, None, [], [])
