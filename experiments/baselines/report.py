@@ -155,11 +155,12 @@ def claims(doc: dict[str, Any]) -> str:
 
 def markdown(doc: dict[str, Any]) -> str:
     st = doc["settings"]
+    prec = st.get("precision", "float32" if st["device"] == "gpu" else "float64")
     if st["device"] == "gpu":
-        status = "Batched MJX run (float32), full horizons."
+        status = f"Batched MJX run ({prec}), full horizons."
     else:
         status = (
-            "**These are quick CPU numbers** (C engine, float64"
+            f"**These are quick CPU numbers** (C engine, {prec}"
             + (", shortened horizons and moves, few worlds" if st["quick"] else "")
             + "): they show the trends, not the full experiments; the GPU run (command below) replaces them."
         )
@@ -171,8 +172,10 @@ def markdown(doc: dict[str, Any]) -> str:
 - Date: {doc["date_utc"]}; machine: {doc["machine"]}; jax {v["jax"]}, mujoco {v["mujoco"]}; wall time \
 {doc["wall_s"]:.0f} s.
 - Command: `{doc["command"]}`
-- Full run (one H100): `PYTHONPATH=. python -m experiments.baselines.run --device gpu --worlds 256 \
---out out/baselines --publish`
+- Full run (one H100, two commands of under 10 minutes each, the second adds its cells to the
+  first's and writes the whole table): `PYTHONPATH=. python -m experiments.baselines.run --device gpu \
+--worlds 256 --out out/baselines --experiments fig4 fig4-rot`, then the same with
+  `--experiments fig5 --publish`.
 
 Every controller runs in the same closed loop (the same plant, sensing, feedback-linearised
 arms of eq. 16, rollout and metrics); only the object module differs (`Gains.variant`,

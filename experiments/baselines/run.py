@@ -36,9 +36,12 @@ the same settings reuses them), ``results.json``, ``baselines.png`` and ``RESULT
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import dataclasses
 import datetime
+import functools
 import json
+import os
 import pathlib
 import platform
 import shutil
@@ -175,21 +178,68 @@ def _inputs(runner, overrides: dict[str, Any], n_mc: int):
     return montecarlo.world_inputs(_mc(True), runner, ctrl0, draws, np.arange(n_mc + 1))
 
 
-def _run_gpu(exp, names: list[str], n_mc: int, dtype) -> dict[str, dict[str, np.ndarray]]:
-    """All worlds of the controllers ``names`` (one variant) in one batched MJX call."""
+@functools.cache
+def _per_world_task_rollout(scene_name: str, coulomb_scale: float, timing, n_windows: int, kind: str):
+    """:class:`experiments.batched.Runner`'s compiled rollout with the task per world as well,
+    so that every experiment and speed of one scene shares one call of one program."""
+    import jax
+
+    from experiments import batched
+    from objimp_jax import plant, rollout
+
+    scene = plant.load_scene(scene_name, coulomb_scale=coulomb_scale)
+    run = rollout.make_mjx_rollout(scene, timing, n_windows)
+
+    def one(mx0, d0, ctrl, task, obj_scale, noise, key):
+        out = run(plant.scale_object(mx0, scene, obj_scale), d0, ctrl, task, noise, key)
+        return batched.world_metrics(kind, out)
+
+    return jax.jit(jax.vmap(one, in_axes=(None, None, 0, 0, 0, 0, 0)))
+
+
+class _Program:
+    """One compiled batched program and how to split its worlds back into cells."""
+
+    def __init__(self, fn, args, order, per_cell):
+        self.fn, self.args, self.order, self.per_cell = fn, args, order, per_cell
+        self.exe, self.compile_s = None, 0.0
+
+    def compile(self) -> None:
+        t0 = time.perf_counter()
+        self.exe = self.fn.lower(*self.args).compile()
+        self.compile_s = time.perf_counter() - t0
+
+    def execute(self) -> dict[tuple, dict[str, np.ndarray]]:
+        import jax
+
+        res = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(self.exe(*self.args)))
+        b = self.per_cell
+        return {c: {k: v[i * b : (i + 1) * b] for k, v in res.items()} for i, c in enumerate(self.order)}
+
+
+def _gpu_program(pairs: list[tuple[str, int, Any, str]], n_mc: int, dtype) -> _Program:
+    """Every world of the cells ``pairs`` (experiment, speed, scaled experiment, controller;
+    one scene and horizon, controllers of one variant) as one batched MJX program."""
     import jax
     import jax.numpy as jnp
 
     from experiments import batched
 
-    runner = batched.Runner(exp, dtype)
-    parts = [_inputs(runner, CONTROLLERS[n][1], n_mc) for n in names]
-    cat = lambda i: jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *[p[i] for p in parts])  # noqa: E731
-    ctrls, noise, keys = cat(0), cat(2), cat(3)
-    scale = np.concatenate([np.asarray(p[1]) for p in parts])
-    res = runner(ctrls, scale, noise, keys)
-    b = n_mc + 1
-    return {n: {k: v[i * b : (i + 1) * b] for k, v in res.items()} for i, n in enumerate(names)}
+    parts, tasks, order, runners = [], [], [], {}
+    for e, s, exp, n in pairs:
+        if (e, s) not in runners:
+            runners[(e, s)] = batched.Runner(exp, dtype)
+        runner = runners[(e, s)]
+        parts.append(_inputs(runner, CONTROLLERS[n][1], n_mc))
+        tasks.append(jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n_mc + 1, *jnp.shape(x))), runner.task))
+        order.append((e, s, n))
+    exp0 = pairs[0][2]
+    fn = _per_world_task_rollout(exp0.scene, exp0.coulomb_scale, runner.timing, runner.n_windows_for(exp0), exp0.kind)
+    cat = lambda trees: jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *trees)  # noqa: E731
+    args = (runner.mx, runner.d0, cat([p[0] for p in parts]), cat(tasks),
+            jnp.asarray(np.concatenate([np.asarray(p[1]) for p in parts]), dtype), cat([p[2] for p in parts]),
+            cat([p[3] for p in parts]))  # fmt: skip
+    return _Program(fn, args, order, n_mc + 1)
 
 
 def _scaled_scene(scene, factor: float):
@@ -234,40 +284,74 @@ def _groups(names: list[str]) -> list[list[str]]:
     return list(by.values())
 
 
+def _run_all_gpu(pending, n_mc: int, dtype, save) -> None:
+    """One program per scene (and horizon) and variant, holding every experiment, speed and
+    controller of that variant; all are traced and compiled side by side (threads: XLA
+    compiles in parallel), then run one after the other."""
+    programs: dict[tuple, list] = {}
+    for e, s, exp, _, todo in pending:
+        for n in todo:
+            v = CONTROLLERS[n][1].get("variant", "object_impedance")
+            programs.setdefault((exp.scene, exp.duration, v), []).append((e, s, exp, n))
+    progs = {key: _gpu_program(pairs, n_mc, dtype) for key, pairs in programs.items()}
+    t0 = time.perf_counter()
+    with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, len(progs))) as pool:
+        list(pool.map(lambda p: p.compile(), progs.values()))
+    print(f"baselines: compiled {len(progs)} programs in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+    for key, prog in progs.items():
+        t1 = time.perf_counter()
+        res = prog.execute()
+        wall = time.perf_counter() - t1
+        exps = {(e, s): exp for e, s, exp, _ in programs[key]}
+        for (e, s, n), r in res.items():
+            save(e, s, exps[(e, s)], n, r, n_mc, wall)
+        print(f"baselines: {key[0]} {key[2]}: {len(res)} cells x {n_mc + 1} worlds in {wall:.1f} s",
+              file=sys.stderr, flush=True)  # fmt: skip
+
+
 def run(args) -> dict[str, Any]:
     from experiments import batched
 
     out = pathlib.Path(args.out)
     (out / "cells").mkdir(parents=True, exist_ok=True)
     settings = {"device": args.device, "quick": args.quick, "worlds": args.worlds, "seed": SEED}
-    precision = "float32" if args.device == "gpu" else "float64"
+    precision = args.precision or ("float32" if args.device == "gpu" else "float64")
+    settings["precision"] = precision
     cells: dict[str, Any] = {}
     t_all = time.perf_counter()
     with batched.precision(precision) as dtype:
+        pending = []  # (experiment, speed, scaled experiment, Monte Carlo worlds, controllers to run)
         for e, s, mc in cells_to_run(args):
-            exp = scaled_experiment(e, s, args.quick)
-            n_mc = args.worlds if mc else 0
             todo = []
             for n in args.controllers:
                 path = out / "cells" / f"{e}_{s}x_{n}.json"
-                if path.exists():
-                    doc = json.loads(path.read_text())
-                    if doc.get("settings") == settings:
-                        cells[path.stem] = doc
-                        continue
-                todo.append(n)
-            for group in _groups(todo):
-                t0 = time.perf_counter()
-                res = (_run_gpu if args.device == "gpu" else _run_cpu)(exp, group, n_mc, dtype)
-                wall = time.perf_counter() - t0
-                for n in group:
-                    doc = {"experiment": e, "speed": s, "controller": n, "kind": exp.kind, "move": exp.move,
-                           "duration_s": exp.duration, "settings": settings, "wall_s_group": wall,
-                           **_summary(exp.kind, res[n], n_mc, args.quick)}  # fmt: skip
-                    path = out / "cells" / f"{e}_{s}x_{n}.json"
-                    batched.write_text(path, json.dumps(batched.jsonable(doc), indent=1) + "\n")
+                doc = json.loads(path.read_text()) if path.exists() else {}
+                if doc.get("settings") == settings:
                     cells[path.stem] = doc
-                print(f"baselines: {e} {s}x {', '.join(group)}: {wall:.1f} s", file=sys.stderr, flush=True)
+                else:
+                    todo.append(n)
+            if todo:
+                pending.append((e, s, scaled_experiment(e, s, args.quick), args.worlds if mc else 0, todo))
+
+        def save(e, s, exp, n, res, n_mc, wall):
+            doc = {"experiment": e, "speed": s, "controller": n, "kind": exp.kind, "move": exp.move,
+                   "duration_s": exp.duration, "settings": settings, "wall_s_group": wall,
+                   **_summary(exp.kind, res, n_mc, args.quick)}  # fmt: skip
+            path = out / "cells" / f"{e}_{s}x_{n}.json"
+            batched.write_text(path, json.dumps(batched.jsonable(doc), indent=1) + "\n")
+            cells[path.stem] = doc
+
+        if args.device == "gpu":
+            _run_all_gpu(pending, args.worlds, dtype, save)
+        else:
+            for e, s, exp, n_mc, todo in pending:
+                for group in _groups(todo):
+                    t0 = time.perf_counter()
+                    res = _run_cpu(exp, group, n_mc, dtype)
+                    wall = time.perf_counter() - t0
+                    for n in group:
+                        save(e, s, exp, n, res[n], n_mc, wall)
+                    print(f"baselines: {e} {s}x {', '.join(group)}: {wall:.1f} s", file=sys.stderr, flush=True)
         versions = batched.versions()
     # Every cell of these settings in DIR, so runs split by --experiments add up to one table.
     for path in sorted((out / "cells").glob("*.json")):
@@ -278,7 +362,8 @@ def run(args) -> dict[str, Any]:
         "settings": settings,
         "command": "python -m experiments.baselines.run " + " ".join(args.argv),
         "date_utc": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
-        "machine": f"{platform.machine()}, {platform.processor() or 'cpu'}; jax device {versions['device']}",
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores; jax device {versions['device']}"
+        + (f" ({_gpu_name()})" if args.device == "gpu" else ""),
         "versions": versions,
         "wall_s": time.perf_counter() - t_all,
         "cells": cells,
@@ -305,6 +390,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--experiments", nargs="+", default=list(EXPERIMENTS), metavar="EXP")
     p.add_argument("--speeds", nargs="+", type=int, default=list(SPEEDS), metavar="S")
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), metavar="NAME")
+    p.add_argument("--precision", choices=("float32", "float64"), default=None,
+                   help="default: float32 on gpu (MJX), float64 on cpu (C engine)")  # fmt: skip
     p.add_argument("--publish", action="store_true", help="copy RESULTS.md and the plot to experiments/baselines/")
     a = p.parse_args(argv)
     a.argv = argv
@@ -324,9 +411,13 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return a
 
 
-def main(argv: list[str] | None = None) -> int:
-    import os
+def _gpu_name() -> str:
+    import jax
 
+    return getattr(jax.devices()[0], "device_kind", "unknown card")
+
+
+def main(argv: list[str] | None = None) -> int:
     from objimp_jax.errors import ObjimpError
 
     os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
