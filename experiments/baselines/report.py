@@ -219,7 +219,7 @@ def plot(doc: dict[str, Any], path: pathlib.Path) -> None:
     for j, e in enumerate(EXPERIMENTS):
         for i, (label, key) in enumerate(rows):
             ax = axs[i, j]
-            for c in CONTROLLERS:
+            for idx, c in enumerate(CONTROLLERS):
                 xs, ys = [], []
                 for s in SPEEDS:
                     x = _cell(doc, e, s, c)
@@ -236,7 +236,10 @@ def plot(doc: dict[str, Any], path: pathlib.Path) -> None:
                     xs.append(s)
                     ys.append(max(float(y), 1e-6) if key != "mc" else float(y))
                 if xs:
-                    ax.plot(xs, ys, "o-", label=CONTROLLERS[c][0])
+                    # Markers and dashes differ, so controllers that coincide stay visible.
+                    style = ("-", "--", ":", "-.")[idx % 4]
+                    ax.plot(xs, ys, marker="os^vDx"[idx % 6], markersize=9 - idx, linestyle=style,
+                            fillstyle="none", label=CONTROLLERS[c][0])  # fmt: skip
             ax.set_xscale("log", base=2)
             ax.set_xlim(0.8, 5.0)
             ax.set_xticks(list(SPEEDS), [f"{s}x" for s in SPEEDS])
