@@ -105,6 +105,7 @@ FULL = dict(
     grad_windows=20,
     rev_batch=256,
     profile_batch=65536,
+    scaling_per_device=65536,
 )
 QUICK = dict(
     batches=(8,),
@@ -122,11 +123,14 @@ QUICK = dict(
     grad_batch=1,
     grad_windows=2,
     rev_batch=1,
+    scaling_per_device=2,
 )
-SECTIONS = ("mjx", "c_engine", "controller_tick", "memory", "gradient", "gradient_reverse", "profile", "fig4")
+SECTIONS = (
+    "mjx", "c_engine", "controller_tick", "memory", "gradient", "gradient_reverse", "profile", "fig4", "scaling",
+)  # fmt: skip
 QUICK_SECTIONS = ("mjx", "c_engine", "controller_tick", "memory")
 CPU_SECTIONS = ("mjx", "c_engine", "controller_tick", "memory", "gradient")
-GPU_SECTIONS = ("mjx", "c_engine", "controller_tick", "memory", "gradient", "profile", "fig4")
+GPU_SECTIONS = ("mjx", "c_engine", "controller_tick", "memory", "gradient", "profile", "fig4", "scaling")
 
 
 # --------------------------------------------------------------------------------------
@@ -316,6 +320,7 @@ class _Program:
     compile_s: float = 0.0
     alone: bool = False
     future: Any = None
+    n_devices: int = 1
 
 
 # Compiler options of the MJX programs; --quick trades run speed for compile time, since an
@@ -447,6 +452,42 @@ class MjxBench:
             _log(f"  batch {p.batch}: {row['env_steps_per_s']:.4g} env-steps/s ({run_s:.3f} s for {n_steps} steps)")
             p.compiled = None
         return sorted(rows, key=lambda r: r["batch"])
+
+
+def device_counts(n_local: int) -> list[int]:
+    """1, 2, 4, 8, ... up to the number of local devices (and that number itself)."""
+    out = [n for n in (1, 2, 4, 8, 16, 32, 64) if n <= n_local]
+    return out if out[-1] == n_local else [*out, n_local]
+
+
+class ScalingBench(MjxBench):
+    """Env-steps per second against the number of devices: ``per_device`` worlds on each of
+    the first n local devices (the batch sharded over them with ``jax.sharding`` by
+    :func:`objimp_jax.rollout.shard_worlds`), every device running the horizon a one-device
+    run of ``per_device`` worlds runs. Scaling efficiency is the n-device rate over n times
+    the one-device rate."""
+
+    def prepare(self, per_device: int, steps: int, env_steps_per_run: float | None, min_windows: int) -> None:
+        setup = self.setup
+        devs = jax.local_devices()
+        nw = windows_for(per_device, steps, setup.timing.arm_every, env_steps_per_run, min_windows)
+        for n in device_counts(len(devs)):
+            b = per_device * n
+            shared = rollout.replicate((setup.mx, setup.d0, setup.ctrl, setup.task), devs[:n])
+            args = (*shared, rollout.shard_worlds(world_scales(b, setup.dtype), devs[:n]))
+            p = self.compiler.add(f"scaling {n} device(s)", batched_rollout(setup, nw), args, batch=b, n_windows=nw)
+            p.n_devices = n
+            self.progs.append(p)
+
+    def measure(self, repeats: int) -> dict[str, Any]:
+        n_dev = {p.batch: p.n_devices for p in self.progs}
+        rows = super().measure(repeats)
+        for r in rows:
+            r["n_devices"] = n_dev[r["batch"]]
+        one = next((r["env_steps_per_s"] for r in rows if r["n_devices"] == 1), None)
+        for r in rows:
+            r["efficiency"] = r["env_steps_per_s"] / (r["n_devices"] * one) if one else None
+        return {"per_device_batch": rows[0]["batch"] // rows[0]["n_devices"] if rows else None, "rows": rows}
 
 
 # --------------------------------------------------------------------------------------
@@ -1209,6 +1250,16 @@ def table(doc: dict[str, Any]) -> str:
                 f" {b['of_which_sensors_s'] / b['closed_loop_s_per_env_step']:.0%}), law {b['law_share']:.0%},"
                 f" rest {b['rest_share']:.0%}"
             )
+    sc = doc.get("scaling")
+    if sc and sc.get("rows"):
+        lines.append(
+            "scaling: "
+            + ", ".join(
+                f"{r['n_devices']} device(s) {r['env_steps_per_s']:.4g} env-steps/s"
+                + (f" ({r['efficiency']:.0%})" if r["efficiency"] is not None else "")
+                for r in sc["rows"]
+            )
+        )
     if any(not r["compile_alone"] for r in doc.get("per_batch", [])):
         lines.append("* compiled beside other compilations")
     if doc.get("targets"):
@@ -1342,6 +1393,15 @@ def run(
         prof_b = prepared("profile", lambda: ProfileBench(setup, compiler, pb, nw * setup.timing.arm_every))
     if "fig4" in secs:
         fig_b = prepared("fig4", lambda: Fig4Bench(setup, compiler))
+    scale_b = None
+    if "scaling" in secs:
+
+        def scaling_prepare() -> ScalingBench:
+            b = ScalingBench(setup, compiler)
+            b.prepare(cfg["scaling_per_device"], cfg["steps"], cfg["env_steps_per_run"], cfg["min_windows"])
+            return b
+
+        scale_b = prepared("scaling", scaling_prepare)
     if "gradient_reverse" in secs:
         rev_b = prepared(
             "gradient_reverse",
@@ -1374,7 +1434,7 @@ def run(
     finish_section("compile_phase")
 
     def ready(b: Any) -> bool:
-        progs = [b.prog] if hasattr(b, "prog") else list(b.progs.values())
+        progs = [b.prog] if hasattr(b, "prog") else list(b.progs.values() if isinstance(b.progs, dict) else b.progs)
         return all(p.compiled is not None for p in progs)
 
     def in_budget(name: str, est_s: float) -> bool:
@@ -1439,6 +1499,10 @@ def run(
         _log("figure 4, whole run: run")
         doc["fig4"] = fig_b.measure()
 
+    def m_scaling() -> None:
+        _log("scaling over devices: runs")
+        doc["scaling"] = scale_b.measure(cfg["repeats"])
+
     def m_rev() -> None:
         _log("gradient, reverse mode: runs")
         doc["gradient_reverse"] = rev = rev_b.measure(cfg["repeats"], doc["per_batch"])
@@ -1462,6 +1526,8 @@ def run(
         guarded("profile", m_prof)
     if fig_b is not None and ready(fig_b) and in_budget("fig4", 30):
         guarded("fig4", m_fig)
+    if scale_b is not None and ready(scale_b) and in_budget("scaling", 30):
+        guarded("scaling", m_scaling)
     if rev_b is not None and ready(rev_b) and in_budget("gradient_reverse", 30):
         guarded("gradient_reverse", m_rev)
 

@@ -392,21 +392,32 @@ def make_mjx_rollout(scene: Scene, timing: Timing, n_windows: int) -> Callable[.
     return run
 
 
-def shard_worlds(tree: Any) -> Any:
-    """Spread the leading (world) axis of every leaf over all local devices.
+def shard_worlds(tree: Any, devices: Any = None) -> Any:
+    """Spread the leading (world) axis of every leaf over ``devices`` (all local devices by
+    default).
 
-    With one device this is the identity. With several, the batch size must be a multiple
+    With one device the tree is put on it as it is. With several, the batch size must be a multiple
     of the device count; a ``jax.jit`` of a ``jax.vmap``-ed rollout then runs each device's
     worlds on that device (the computation is partitioned by the inputs' sharding).
     """
-    devices = jax.local_devices()
+    devices = list(jax.local_devices() if devices is None else devices)
     if len(devices) == 1:
-        return tree
+        return jax.device_put(tree, devices[0])
     n = {x.shape[0] for x in jax.tree_util.tree_leaves(tree)}
     if len(n) != 1 or next(iter(n)) % len(devices):
         raise ValueError(f"world batch sizes {sorted(n)} must be one multiple of the {len(devices)} devices")
     mesh = jax.sharding.Mesh(np.array(devices), ("worlds",))
     return jax.device_put(tree, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("worlds")))
+
+
+def replicate(tree: Any, devices: Any) -> Any:
+    """A copy of ``tree`` on every one of ``devices`` (what all worlds share: model, task),
+    to go with a batch spread over them by :func:`shard_worlds`."""
+    devices = list(devices)
+    if len(devices) == 1:
+        return jax.device_put(tree, devices[0])
+    mesh = jax.sharding.Mesh(np.array(devices), ("worlds",))
+    return jax.device_put(tree, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
 
 
 def home_data(scene: Scene) -> mujoco.MjData:
@@ -494,6 +505,7 @@ __all__ = [
     "nominal_controller",
     "object_tick",
     "record",
+    "replicate",
     "run_c",
     "shard_worlds",
 ]

@@ -1,4 +1,5 @@
-"""Worlds sharded over several devices give the same results as on one (4 CPU devices)."""
+"""Worlds sharded over several devices give the same results as on one (4 CPU devices):
+the law alone, and the closed-loop MJX rollout of the dual-PUMA scene."""
 
 from __future__ import annotations
 
@@ -48,10 +49,57 @@ SCRIPT = textwrap.dedent(
 )
 
 
-def test_sharded_worlds_match_unsharded():
+ROLLOUT_SCRIPT = textwrap.dedent(
+    """
+    import jax, jax.numpy as jnp, numpy as np
+    jax.config.update("jax_enable_x64", True)
+    assert len(jax.local_devices()) == 4, jax.local_devices()
+    from experiments import paper
+    from objimp_jax import plant, rollout
+    exp = paper.get("fig4")
+    scene = plant.load_scene(exp.scene)
+    timing = paper.timing_for(exp)
+    dt = jnp.float64
+    ctrl = rollout.nominal_controller(scene, paper.make_gains(exp, scene, dtype=dt), timing, dt)
+    task = paper.build_task(exp, scene, dt)
+    mx, d0 = rollout.mjx_home(scene, dt)
+    run = rollout.make_mjx_rollout(scene, timing, 3)
+
+    def one(s):  # a world: the controller believes the bar's mass is s times what it is
+        out = run(mx, d0, ctrl.replace(obj=ctrl.obj.replace(mass=ctrl.obj.mass * s)), task)
+        return out.records.obj_pos, out.records.grasp_wrench_w, out.records.tau
+
+    f = jax.jit(jax.vmap(one))
+    s = jnp.asarray([0.8, 0.9, 1.1, 1.2], dt)
+    fast = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}  # compile time
+    plain = f.lower(s).compile(compiler_options=fast)(s)
+    ss = rollout.shard_worlds(s)
+    sharded = f.lower(ss).compile(compiler_options=fast)(ss)
+    assert len(sharded[0].sharding.device_set) == 4
+    # each device simulated its own world: world i's results come back where they were
+    for a, b in zip(plain, sharded):
+        np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=0, atol=1e-9)
+    # and the worlds differ (the comparison is not of four copies of one world)
+    assert np.max(np.abs(np.asarray(plain[2][0] - plain[2][3]))) > 1e-3
+    print("ROLLOUT SHARDING OK")
+    """
+)
+
+
+def _run_on_4_cpu_devices(script: str) -> subprocess.CompletedProcess:
     env = dict(os.environ)
     env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4 --xla_cpu_enable_concurrency_optimized_scheduler=false"
     env["JAX_PLATFORMS"] = "cpu"
-    r = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, timeout=600)
+    return subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=900)
+
+
+def test_sharded_worlds_match_unsharded():
+    r = _run_on_4_cpu_devices(SCRIPT)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "SHARDING OK" in r.stdout
+
+
+def test_sharded_closed_loop_rollout_matches_unsharded():
+    r = _run_on_4_cpu_devices(ROLLOUT_SCRIPT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "ROLLOUT SHARDING OK" in r.stdout
