@@ -38,6 +38,8 @@ def test_demo_configs_parse_and_are_big_enough():
     assert m.n_worlds >= 64 and m.uncertain
     assert len(config.load_sweep(CONFIGS / "sweep_gpu.toml").configurations()) == 256
     assert config.load_montecarlo(CONFIGS / "montecarlo_gpu.toml").n_worlds == 4096
+    periods = config.load_sweep(CONFIGS / "sweep_periods.toml").configurations()
+    assert len(periods) == 8 and len({(c["object_every"], c["arm_every"]) for c in periods}) == 4
 
 
 def test_grid_and_zip():
