@@ -177,6 +177,11 @@ EXPERIMENTS: dict[str, Experiment] = {
 }
 
 
+# The paper's own experiments: what ``objimp reproduce`` runs when no name is given. The
+# others are this project's extensions (run them by name).
+PAPER = ("fig4", "fig4-rot", "fig5")
+
+
 def get(name: str) -> Experiment:
     """The experiment called ``name``; an unknown name is a one-line error."""
     if name not in EXPERIMENTS:

@@ -40,7 +40,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     # float32 MJX needs x64 off (its step would promote to float64 and break the scan).
     jax.config.update("jax_enable_x64", args.precision == "float64")
-    names = [args.name] if args.name else list(paper.EXPERIMENTS)
+    names = [args.name] if args.name else list(paper.PAPER)
     for n in names:
         paper.get(n)  # refuse an unknown name before anything runs
     if args.engine not in reproduce.ENGINES:
@@ -155,7 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="objimp", description="Object-impedance coordination of several arms (JAX/MJX).")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("reproduce", help="reproduce the paper's experiments (fig4, fig4-rot, fig5)")
-    r.add_argument("name", nargs="?", help="one experiment; all three when omitted")
+    r.add_argument("name", nargs="?", help="one experiment; the paper's three (fig4, fig4-rot, fig5) when omitted")
     r.add_argument("--out", required=True, help="output folder")
     r.add_argument("--engine", default="mjx", help="mjx (default) or c (the MuJoCo C engine)")
     r.add_argument("--device", default="cpu", choices=("cpu", "gpu"), help="where JAX runs (default cpu)")
