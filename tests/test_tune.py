@@ -118,10 +118,12 @@ class _Quadratic:
         return {"J": J, "jac": 2 * (th - self.c), "peak": J, "metrics": {"pass": J < 1.5}}
 
 
-@pytest.mark.parametrize("optimizer", ["adam", "sgd"])
-def test_gradient_descent_reduces_the_robust_objective(optimizer):
+@pytest.mark.parametrize(("optimizer", "schedule"), [("adam", "constant"), ("sgd", "constant"), ("adam", "cosine")])
+def test_gradient_descent_reduces_the_robust_objective(optimizer, schedule):
     prob = _Quadratic([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
-    res = search.gradient_descent(prob, np.array([3.0, -2.0]), None, optimizer, 60, 0.1, clip_norm=5.0)
+    res = search.gradient_descent(
+        prob, np.array([3.0, -2.0]), None, optimizer, 60, 0.1, clip_norm=5.0, schedule=schedule
+    )
     h = res["history"]
     assert h[1]["objective"] < h[0]["objective"]  # one step already helps
     # The minimiser of the worst-half mean of |θ − c|² over the square's corners is its centre.
@@ -173,6 +175,7 @@ def test_a_good_config_parses():
         (('params = ["kp_trans", "kv_trans"]', 'params = ["kp_trans", "kvv"]'), "did you mean 'kv'"),
         (("iterations = 2", "iterations = 2\nlearning_rate = -1.0"), "learning_rate: must be positive"),
         (("iterations = 2", "iterations = 2\noptimiser = 'adam'"), "did you mean 'optimizer'"),
+        (("iterations = 2", "iterations = 2\nschedule = 'linear'"), "expected one of constant, cosine"),
         (("points = 2", "points = 100"), "over 4096"),
         (("kp_trans = [50.0, 5000.0]", "kp_trans = [5000.0, 50.0]"), "must be below"),
         (("kp_trans = [50.0, 5000.0]", "kv_rot = [1.0, 2.0]"), "unknown key 'kv_rot'"),

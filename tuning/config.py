@@ -22,6 +22,7 @@ starting gains and world distributions are those of a Monte Carlo config
     optimizer = "adam"          # or "sgd"; in log space
     iterations = 20             # gradient evaluations (the last one only measures)
     learning_rate = 0.3         # per step, in log units (0.3: a factor e^0.3 = 1.35)
+    schedule = "constant"       # or "cosine": decays to a tenth over the iterations
     clip_norm = 1.0             # optional clip of the gradient's global norm
     [objective]
     temperature = 0.02          # soft maximum's τ, in bounds
@@ -51,7 +52,8 @@ TOP_KEYS = (
     "experiment", "duration", "precision", "chunk", "seed", "n_train_worlds", "n_heldout_worlds", "compile", "solver",
     "move", "gains", "uncertain", "tune", "objective", "search",
 )  # fmt: skip
-TUNE_KEYS = ("params", "optimizer", "iterations", "learning_rate", "clip_norm")
+TUNE_KEYS = ("params", "optimizer", "iterations", "learning_rate", "schedule", "clip_norm")
+SCHEDULES = ("constant", "cosine")
 OBJECTIVE_KEYS = ("temperature", "effort_weight", "robust", "cvar_alpha")
 SEARCH_KEYS = ("method", "points", "samples", "seed", "ranges")
 OPTIMIZERS = ("adam", "sgd")
@@ -73,6 +75,7 @@ class TuneConfig:
     optimizer: str
     iterations: int
     learning_rate: float
+    schedule: str
     clip_norm: float | None
     objective: objective.ObjectiveSpec
     search_method: str
@@ -127,6 +130,7 @@ def parse_tune(raw: dict[str, Any], where: str = "tune config") -> TuneConfig:
     optimizer = _choice(tune.get("optimizer", "adam"), OPTIMIZERS, f"{where}: tune.optimizer")
     iterations = integer(tune.get("iterations", 20), f"{where}: tune.iterations")
     lr = num(tune.get("learning_rate", 0.3), f"{where}: tune.learning_rate", positive=True)
+    schedule = _choice(tune.get("schedule", "constant"), SCHEDULES, f"{where}: tune.schedule")
     clip = tune.get("clip_norm")
     clip = None if clip is None else num(clip, f"{where}: tune.clip_norm", positive=True)
 
@@ -164,8 +168,8 @@ def parse_tune(raw: dict[str, Any], where: str = "tune config") -> TuneConfig:
                 f"{where}: search: a grid of {points}^{n_entries} = {points**n_entries} configurations is over "
                 f"{MAX_GRID}; lower search.points or use method = 'random'"
             )
-    return TuneConfig(mc, n_train, n_held, comp, solver, tuple(params), optimizer, iterations, lr, clip, spec, method,
-                      points, samples, sseed, ranges, raw)  # fmt: skip
+    return TuneConfig(mc, n_train, n_held, comp, solver, tuple(params), optimizer, iterations, lr, schedule, clip,
+                      spec, method, points, samples, sseed, ranges, raw)  # fmt: skip
 
 
 def load_tune(path: str | pathlib.Path) -> TuneConfig:

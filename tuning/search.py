@@ -47,6 +47,7 @@ def gradient_descent(
     learning_rate: float,
     clip_norm: float | None = None,
     log: Any = None,
+    schedule: str = "constant",
 ) -> dict[str, Any]:
     """Run ``iterations`` gradient evaluations (``iterations − 1`` steps) from ``theta0``.
 
@@ -55,7 +56,10 @@ def gradient_descent(
     best ``theta`` (lowest objective) and its iteration.
     """
     spec = problem.spec
-    base = optim.adam(learning_rate) if optimizer == "adam" else optim.sgd(learning_rate)
+    # "cosine": the step decays to a tenth over the run. Adam's steps do not shrink with the
+    # gradient, so on a flat, noisy objective a constant rate keeps the gains wandering.
+    lr = optim.cosine_decay(learning_rate, max(iterations - 1, 1), 0.1) if schedule == "cosine" else learning_rate
+    base = optim.adam(lr) if optimizer == "adam" else optim.sgd(lr)
     opt = optim.chain(optim.clip_by_global_norm(clip_norm), base) if clip_norm else base
     theta = jnp.asarray(theta0, problem.dtype)
     state = opt.init(theta)

@@ -101,7 +101,7 @@ def _run(cfg: TuneConfig, dtype: Any, log: Any) -> tuple[dict[str, Any], dict[st
     # Gradient descent (forward mode).
     c0 = problem.compile_s
     grad = search.gradient_descent(
-        problem, theta0, train, cfg.optimizer, cfg.iterations, cfg.learning_rate, cfg.clip_norm, log
+        problem, theta0, train, cfg.optimizer, cfg.iterations, cfg.learning_rate, cfg.clip_norm, log, cfg.schedule
     )
     hist = grad["history"]
     grad_compile = problem.compile_s - c0
@@ -214,6 +214,7 @@ def _run(cfg: TuneConfig, dtype: Any, log: Any) -> tuple[dict[str, Any], dict[st
         "gradient": {
             "optimizer": cfg.optimizer,
             "learning_rate": cfg.learning_rate,
+            "schedule": cfg.schedule,
             "clip_norm": cfg.clip_norm,
             "iterations": cfg.iterations,
             "rollouts": grad_rollouts,
