@@ -27,7 +27,11 @@ def test_user_mistakes_are_one_line_errors(argv, needle, capsys, tmp_path):
 
 
 def test_unknown_scene_is_named():
-    with pytest.raises(ObjimpError, match="unknown scene 'tri_bar'; known scenes: dual_bar, dual_bar_scale, puma560"):
+    from scenes import known_scenes
+
+    known = ", ".join(known_scenes())
+    assert known.startswith("dual_bar, dual_bar_scale, ") and "triple_rigid" in known
+    with pytest.raises(ObjimpError, match=f"unknown scene 'tri_bar'; known scenes: {known}$"):
         load_scene("tri_bar")
 
 
