@@ -202,6 +202,19 @@ def write_text(path: pathlib.Path, text: str) -> None:
     write_bytes(path, text.encode())
 
 
+def process_share(n_chunks: int, index: int | None = None, count: int | None = None) -> list[int]:
+    """The chunks this process runs: every ``count``-th from ``index`` (JAX's process index
+    and count by default; all chunks in a single-process run). Under JAX's multi-process
+    runtime (``jax.distributed.initialize``) the processes of several hosts share one
+    output folder on a shared filesystem and each runs its share."""
+    index = jax.process_index() if index is None else index
+    count = jax.process_count() if count is None else count
+    return [c for c in range(n_chunks) if c % count == index]
+
+
+WAIT_POLL_S = 2.0
+
+
 def run_chunks(
     out: pathlib.Path,
     n: int,
@@ -209,6 +222,7 @@ def run_chunks(
     run_chunk: Callable[[np.ndarray], dict[str, np.ndarray]],
     label: str,
     chunks: list[np.ndarray] | None = None,
+    share: list[int] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Run (or load) every chunk of ``n`` worlds; returns per-world results (in world
     order) and timings.
@@ -217,26 +231,36 @@ def run_chunks(
     padded by repeating its last index; together they cover every world once (groups of
     worlds that need their own compiled rollout get chunks of their own). A chunk already on
     disk is loaded, not rerun; a new one is written atomically as soon as it is done, so an
-    interrupted run continues where it stopped.
+    interrupted run continues where it stopped. This process runs the chunks of ``share``
+    (default :func:`process_share`) and waits for the other processes' chunks to appear.
     """
     chunks = padded_chunks(n, chunk) if chunks is None else chunks
-    results, order, t_start, ran, reused = [], [], time.perf_counter(), 0, 0
-    for c, idx in enumerate(chunks):
-        path = out / "chunks" / f"chunk_{c:05d}.npz"
-        n_real = len(np.unique(idx))
-        if path.exists():
-            with np.load(path) as z:
-                r = {k: z[k] for k in z.files}
+    mine = set(process_share(len(chunks)) if share is None else share)
+    paths = [out / "chunks" / f"chunk_{c:05d}.npz" for c in range(len(chunks))]
+    loaded: dict[int, dict[str, np.ndarray]] = {}
+    t_start, ran, reused, done = time.perf_counter(), 0, 0, 0
+
+    def load(c: int) -> dict[str, np.ndarray]:
+        with np.load(paths[c]) as z:
+            return {k: z[k] for k in z.files}
+
+    for c in [c for c in range(len(chunks)) if c in mine] + [c for c in range(len(chunks)) if c not in mine]:
+        idx, path = chunks[c], paths[c]
+        if c not in mine:
+            while not path.exists():  # another process's chunk
+                time.sleep(WAIT_POLL_S)
+            loaded[c] = load(c)
+        elif path.exists():
+            loaded[c] = load(c)
             reused += 1
         else:
             r = run_chunk(idx)
             buf = io.BytesIO()
             np.savez(buf, **r)
             write_bytes(path, buf.getvalue())
+            loaded[c] = r
             ran += 1
-        results.append({k: v[:n_real] for k, v in r.items()})
-        order.append(idx[:n_real])
-        done = min(sum(len(o) for o in order), n)
+        done = min(done + len(np.unique(idx)), n)
         el = time.perf_counter() - t_start
         rate = (done - reused * chunk) / el if ran and el > 0 else float("nan")
         speed = f"{rate:.2f} worlds/s, ETA {(n - done) / rate:.0f} s" if rate > 0 else "resumed from chunks"
@@ -245,6 +269,11 @@ def run_chunks(
             file=sys.stderr,
             flush=True,
         )
+    results, order = [], []
+    for c, idx in enumerate(chunks):
+        n_real = len(np.unique(idx))
+        results.append({k: v[:n_real] for k, v in loaded[c].items()})
+        order.append(idx[:n_real])
     where = np.argsort(np.concatenate(order), kind="stable")
     if len(where) != n:
         raise ValueError(f"chunks cover {len(where)} worlds, not {n}")

@@ -15,7 +15,7 @@ import time
 from objimp_jax.errors import ObjimpError
 
 
-def _configure_jax(device: str) -> None:
+def _configure_jax(device: str, args: argparse.Namespace | None = None) -> None:
     # Set before JAX is imported: the CPU scheduler setting avoids stalls of batched MJX on
     # small CPUs; float64 makes single-world CPU reproductions match the C engine closely.
     flags = os.environ.get("XLA_FLAGS", "")
@@ -26,6 +26,8 @@ def _configure_jax(device: str) -> None:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    if args is not None:
+        _init_distributed(args)  # before anything starts a backend
     if device == "gpu" and jax.default_backend() != "gpu":
         raise ObjimpError("--device gpu: no GPU is visible to JAX")
 
@@ -193,6 +195,15 @@ def build_parser() -> argparse.ArgumentParser:
         c.add_argument("--out", required=True, help="output folder (resumable)")
         c.add_argument("--device", default=None, choices=("cpu", "gpu"), help="where JAX runs (default: what it finds)")
         c.add_argument("--force", action="store_true", help="discard results of a different config in --out")
+        c.add_argument(
+            "--coordinator",
+            default=None,
+            metavar="HOST:PORT",
+            help="several hosts: JAX's multi-process runtime (jax.distributed) with this coordinator; each "
+            "process runs its share of the chunks into the same --out on a shared filesystem",
+        )
+        c.add_argument("--num-processes", type=int, default=None, help="with --coordinator: number of processes")
+        c.add_argument("--process-id", type=int, default=None, help="with --coordinator: this process's index")
         c.set_defaults(func=func)
     t = sub.add_parser("tune", help="tune gains against the paper's bounds (forward-mode gradient and grid search)")
     t.add_argument("config", help="TOML config (see experiments/configs/tune_demo.toml)")
@@ -207,10 +218,24 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _init_distributed(args: argparse.Namespace) -> None:
+    """``jax.distributed.initialize`` from ``--coordinator``, ``--num-processes``, ``--process-id``."""
+    coord, n, i = (getattr(args, k, None) for k in ("coordinator", "num_processes", "process_id"))
+    if coord is None:
+        if n is not None or i is not None:
+            raise ObjimpError("--num-processes and --process-id need --coordinator HOST:PORT")
+        return
+    if n is None or i is None or n < 1 or not 0 <= i < n:
+        raise ObjimpError(f"--coordinator needs --num-processes N >= 1 and --process-id in 0..N-1, got {n} and {i}")
+    import jax
+
+    jax.distributed.initialize(coordinator_address=coord, num_processes=n, process_id=i)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        _configure_jax(args.device)
+        _configure_jax(args.device, args)
         return args.func(args)
     except ObjimpError as e:
         print(f"objimp: error: {e}", file=sys.stderr)
