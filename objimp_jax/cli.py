@@ -26,6 +26,13 @@ def _configure_jax(device: str, args: argparse.Namespace | None = None) -> None:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    # float32 matrix products at full precision: on recent GPUs XLA's default runs them in
+    # TF32 (a 10-bit mantissa), too coarse for the constraint solver and the law: a float32
+    # Monte Carlo of fig4 run on an H100 without this setting read internal forces of
+    # ~100 N, where the CPU reads ~1 N for worlds of the same distribution.
+    # JAX_DEFAULT_MATMUL_PRECISION, when set, wins.
+    if not os.environ.get("JAX_DEFAULT_MATMUL_PRECISION"):
+        jax.config.update("jax_default_matmul_precision", "highest")
     if args is not None:
         _init_distributed(args)  # before anything starts a backend
     if device == "gpu" and jax.default_backend() != "gpu":

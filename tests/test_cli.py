@@ -38,3 +38,16 @@ def test_unknown_scene_is_named():
 def test_single_arm_scene_is_refused_for_the_law():
     with pytest.raises(ObjimpError, match="the coordination law needs at least 2"):
         load_scene("puma560")
+
+
+def test_cli_runs_float32_matrix_products_at_full_precision(tmp_path, monkeypatch):
+    import jax
+
+    monkeypatch.delenv("JAX_DEFAULT_MATMUL_PRECISION", raising=False)
+    previous = jax.config.jax_default_matmul_precision
+    try:
+        jax.config.update("jax_default_matmul_precision", None)
+        assert cli.main(["reproduce", "fig9", "--out", str(tmp_path / "o")]) == 2  # refused, after configuring
+        assert jax.config.jax_default_matmul_precision == "highest"
+    finally:
+        jax.config.update("jax_default_matmul_precision", previous)
