@@ -330,6 +330,34 @@ def write_csv(path: pathlib.Path, params: list[dict[str, Any]], cols: dict[str, 
     write_text(path, buf.getvalue())
 
 
+def write_parquet(path: pathlib.Path, params: list[dict[str, Any]], cols: dict[str, np.ndarray]) -> bool:
+    """The same table as :func:`write_csv` as Parquet (typed columns; a vector parameter
+    as its CSV text), written atomically; ``False`` (nothing written) where pyarrow is
+    absent."""
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        return False
+    names = list(params[0]) if params else []
+    table: dict[str, Any] = {}
+    for n in names:
+        vals = [p[n] for p in params]
+        table[n] = [_cell(v) if isinstance(v, tuple) else v for v in vals]
+    for k in ordered(cols):
+        table[k] = np.asarray(cols[k])
+    buf = pa.BufferOutputStream()
+    pq.write_table(pa.table(table), buf)
+    write_bytes(path, buf.getvalue().to_pybytes())
+    return True
+
+
+def write_results(out: pathlib.Path, params: list[dict[str, Any]], cols: dict[str, np.ndarray]) -> list[str]:
+    """``results.csv``, and ``results.parquet`` where pyarrow is installed; the names written."""
+    write_csv(out / "results.csv", params, cols)
+    return ["results.csv", *(["results.parquet"] if write_parquet(out / "results.parquet", params, cols) else [])]
+
+
 def versions() -> dict[str, str]:
     import mujoco
 

@@ -14,9 +14,10 @@ instant (:mod:`objimp_jax.rollout`).
 
 Outputs in DIR: ``summary.json`` (``n_worlds``, ``pass_rate`` and its Wilson 95 % interval,
 overall and per bound; quantiles of each metric; counts of diverged worlds — a diverged
-world counts as a failure of every bound, never dropped), ``results.csv`` (parameters and
-metrics per world), ``metrics.png`` (the empirical CDF of each metric), ``worst_*.json``
-(the worst worlds with the seed and parameters that reproduce them) and ``chunks/``.
+world counts as a failure of every bound, never dropped), ``results.csv`` and, where
+pyarrow is installed, ``results.parquet`` (parameters and metrics per world),
+``metrics.png`` (the empirical CDF of each metric), ``worst_*.json`` (the worst worlds
+with the seed and parameters that reproduce them) and ``chunks/``.
 """
 
 from __future__ import annotations
@@ -145,7 +146,7 @@ def _run(cfg: MonteCarloConfig, out: pathlib.Path, force: bool, dtype: Any) -> d
     res, timing = batched.run_chunks(out, cfg.n_worlds, chunk, run_chunk, "montecarlo")
     cols = batched.flat_columns(res)
     params = [_world_params(cfg, w, d) for w, d in enumerate(draws)]
-    batched.write_csv(out / "results.csv", params, cols)
+    batched.write_results(out, params, cols)
     summary = summarize(cols)
     doc = {
         "experiment": exp.name,

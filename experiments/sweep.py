@@ -5,10 +5,11 @@ Configurations that differ in a static axis (control periods, durations) or ``va
 are grouped (:func:`groups`): each group runs as its own batched rollout, in chunks of its
 own (groups with equal periods and horizon share one compilation).
 
-Outputs in DIR: ``results.csv`` (one row per configuration: its parameters, every metric,
-a ``pass_*`` column per bound and ``pass``), ``sweep.json`` (config, versions, timings),
-``sweep.png`` (a heat map for two swept axes, lines for one) and ``chunks/`` (the resumable
-per-chunk results; a rerun with the same config loads them instead of running again).
+Outputs in DIR: ``results.csv`` and, where pyarrow is installed, ``results.parquet``
+(one row per configuration: its parameters, every metric, a ``pass_*`` column per bound
+and ``pass``), ``sweep.json`` (config, versions, timings), ``sweep.png`` (a heat map for
+two swept axes, lines for one) and ``chunks/`` (the resumable per-chunk results; a rerun
+with the same config loads them instead of running again).
 """
 
 from __future__ import annotations
@@ -88,7 +89,7 @@ def _run(cfg: SweepConfig, out: pathlib.Path, force: bool, dtype: Any) -> dict[s
     chunks = group_chunks(configs, chunk)
     res, timing = batched.run_chunks(out, len(configs), chunk, run_chunk, "sweep", chunks=chunks)
     cols = batched.flat_columns(res)
-    batched.write_csv(out / "results.csv", configs, cols)
+    batched.write_results(out, configs, cols)
     n_pass = int(np.sum(cols["pass"]))
     doc = {
         "experiment": exp.name,
