@@ -312,6 +312,16 @@ def _filtered(g: Gains, state: ObjectState, F_ext_raw: Array, dt) -> Array:
     return state.fext_filtered + alpha * (F_ext_raw - state.fext_filtered)
 
 
+def _external_force_estimate(g, obj, state, cmd, r, V_pc, g_body, F_meas_net, dt) -> tuple[Array, Array, Array]:
+    """External-force estimate, eq. 9: ``F_ext = I_O a + Q_O − F`` at C, with ``a`` the
+    commanded or the last ideal acceleration (``g.fext_mode``), optionally low-passed.
+    Returns ``(F_ext, I_O, Q_O)`` (the object's inertia and bias wrench at C)."""
+    I_O = objects.inertia_at_contact(obj, r)
+    Q_O = objects.bias_at_contact(obj, r, V_pc, g_body)
+    a_est = cmd.A_d if g.fext_mode == FEXT_COMMANDED else state.acc_prev
+    return _filtered(g, state, I_O @ a_est + Q_O - F_meas_net, dt), I_O, Q_O
+
+
 def _impedance_module(g, obj, grasps, state, meas, cmd, dt, g_world):
     """This paper's object module, eq. 11–15."""
     k = grasps.k
@@ -327,11 +337,7 @@ def _impedance_module(g, obj, grasps, state, meas, cmd, dt, g_world):
 
     gt = _grasp_terms(grasps, meas)
 
-    # External-force estimate, eq. 9: F_ext = I_O a + Q_O − F.
-    I_O = objects.inertia_at_contact(obj, r)
-    Q_O = objects.bias_at_contact(obj, r, V_pc, g_body)
-    a_est = cmd.A_d if g.fext_mode == FEXT_COMMANDED else state.acc_prev
-    F_ext_hat = _filtered(g, state, I_O @ a_est + Q_O - gt.F_meas_net, dt)
+    F_ext_hat, I_O, Q_O = _external_force_estimate(g, obj, state, cmd, r, V_pc, g_body, gt.F_meas_net, dt)
 
     # Target impedance (11): E_ext = Ad_{g_oc}ᵀ F_ext − F_d (F_d taken to C's body axes).
     Ad_oc = objects.offset_adjoint(r)
@@ -469,7 +475,8 @@ def _master_slave_module(g, obj, grasps, state, meas, cmd, dt, g_world):
       ``int_ki``, ``int_limit``), towards their load share ``f_s``: the Moore–Penrose
       (equal) split over all arms of the static load ``[−m g; 0] − Ad_{g_oc}⁻ᵀ F_d``, the
       share that makes the internal force zero when the master carries its own.
-    * The external-force estimate (read by the task) is eq. 9 with the commanded acceleration.
+    * The external-force estimate (read by the task) is the law's eq. 9
+      (:func:`_external_force_estimate`).
     """
     k = grasps.k
     r = cmd.r_obj_contact
@@ -479,10 +486,7 @@ def _master_slave_module(g, obj, grasps, state, meas, cmd, dt, g_world):
     delta = se3.pose_error(R_po, p_po + R_po @ r, cmd.R_d, cmd.p_d)
     gt = _grasp_terms(grasps, meas)
 
-    I_O = objects.inertia_at_contact(obj, r)
-    Q_O = objects.bias_at_contact(obj, r, V_pc, g_body)
-    a_est = cmd.A_d if g.fext_mode == FEXT_COMMANDED else state.acc_prev
-    F_ext_hat = _filtered(g, state, I_O @ a_est + Q_O - gt.F_meas_net, dt)
+    F_ext_hat = _external_force_estimate(g, obj, state, cmd, r, V_pc, g_body, gt.F_meas_net, dt)[0]
 
     Ad_oc = objects.offset_adjoint(r)
     Vdot_ff = _hand_accelerations(g, grasps, gt, meas, Ad_oc @ cmd.A_d)
