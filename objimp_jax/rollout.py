@@ -392,6 +392,13 @@ def make_mjx_rollout(scene: Scene, timing: Timing, n_windows: int) -> Callable[.
     return run
 
 
+def _over(devices: list[Any], axis: str | None) -> jax.sharding.NamedSharding:
+    """Leading axis split over a one-axis ``("worlds",)`` mesh of ``devices``, or (``None``)
+    every array whole on each device."""
+    mesh = jax.sharding.Mesh(np.array(devices), ("worlds",))
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec(axis) if axis else jax.sharding.PartitionSpec())
+
+
 def shard_worlds(tree: Any, devices: Any = None) -> Any:
     """Spread the leading (world) axis of every leaf over ``devices`` (all local devices by
     default).
@@ -406,8 +413,7 @@ def shard_worlds(tree: Any, devices: Any = None) -> Any:
     n = {x.shape[0] for x in jax.tree_util.tree_leaves(tree)}
     if len(n) != 1 or next(iter(n)) % len(devices):
         raise ValueError(f"world batch sizes {sorted(n)} must be one multiple of the {len(devices)} devices")
-    mesh = jax.sharding.Mesh(np.array(devices), ("worlds",))
-    return jax.device_put(tree, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("worlds")))
+    return jax.device_put(tree, _over(devices, "worlds"))
 
 
 def replicate(tree: Any, devices: Any) -> Any:
@@ -416,8 +422,7 @@ def replicate(tree: Any, devices: Any) -> Any:
     devices = list(devices)
     if len(devices) == 1:
         return jax.device_put(tree, devices[0])
-    mesh = jax.sharding.Mesh(np.array(devices), ("worlds",))
-    return jax.device_put(tree, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
+    return jax.device_put(tree, _over(devices, None))
 
 
 def home_data(scene: Scene) -> mujoco.MjData:
