@@ -60,7 +60,18 @@ def world_metrics(kind: str, out: rollout.Rollout) -> dict[str, jax.Array]:
 
 
 @functools.cache
-def _batched(scene_name: str, coulomb_scale: float, timing: rollout.Timing, n_windows: int, kind: str, latency: bool):
+def _batched(
+    scene_name: str,
+    coulomb_scale: float,
+    timing: rollout.Timing,
+    n_windows: int,
+    kind: str,
+    latency: bool,
+    task_per_world: bool = False,
+):
+    """The jitted, vmapped rollout of one world returning its metrics; the task is shared
+    by every world, or (``task_per_world``) batched with them, so that worlds of different
+    moves of one scene and horizon run in one call."""
     scene = plant.load_scene(scene_name, coulomb_scale=coulomb_scale)
     run = rollout.make_mjx_rollout(scene, timing, n_windows)
 
@@ -70,7 +81,8 @@ def _batched(scene_name: str, coulomb_scale: float, timing: rollout.Timing, n_wi
         out = run(perturb.apply(mx0, scene, pert), d0, ctrl, task, noise, key, *lat)
         return world_metrics(kind, out)
 
-    return scene, jax.jit(jax.vmap(one, in_axes=(None, None, 0, None, 0, 0, 0, 0, 0))), {}
+    task_axis = 0 if task_per_world else None
+    return scene, jax.jit(jax.vmap(one, in_axes=(None, None, 0, task_axis, 0, 0, 0, 0, 0))), {}
 
 
 @functools.cache

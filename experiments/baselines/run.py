@@ -39,7 +39,6 @@ import argparse
 import concurrent.futures
 import dataclasses
 import datetime
-import functools
 import json
 import os
 import pathlib
@@ -178,25 +177,6 @@ def _inputs(runner, overrides: dict[str, Any], n_mc: int):
     return montecarlo.world_inputs(_mc(True), runner, ctrl0, draws, np.arange(n_mc + 1))
 
 
-@functools.cache
-def _per_world_task_rollout(scene_name: str, coulomb_scale: float, timing, n_windows: int, kind: str):
-    """:class:`experiments.batched.Runner`'s compiled rollout with the task per world as well,
-    so that every experiment and speed of one scene shares one call of one program."""
-    import jax
-
-    from experiments import batched
-    from objimp_jax import plant, rollout
-
-    scene = plant.load_scene(scene_name, coulomb_scale=coulomb_scale)
-    run = rollout.make_mjx_rollout(scene, timing, n_windows)
-
-    def one(mx0, d0, ctrl, task, obj_scale, noise, key):
-        out = run(plant.scale_object(mx0, scene, obj_scale), d0, ctrl, task, noise, key)
-        return batched.world_metrics(kind, out)
-
-    return jax.jit(jax.vmap(one, in_axes=(None, None, 0, 0, 0, 0, 0)))
-
-
 class _Program:
     """One compiled batched program and how to split its worlds back into cells."""
 
@@ -234,11 +214,15 @@ def _gpu_program(pairs: list[tuple[str, int, Any, str]], n_mc: int, dtype) -> _P
         tasks.append(jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n_mc + 1, *jnp.shape(x))), runner.task))
         order.append((e, s, n))
     exp0 = pairs[0][2]
-    fn = _per_world_task_rollout(exp0.scene, exp0.coulomb_scale, runner.timing, runner.n_windows_for(exp0), exp0.kind)
+    _, fn, _ = batched._batched(
+        exp0.scene, exp0.coulomb_scale, runner.timing, runner.n_windows_for(exp0), exp0.kind, False, task_per_world=True
+    )
     cat = lambda trees: jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *trees)  # noqa: E731
-    args = (runner.mx, runner.d0, cat([p[0] for p in parts]), cat(tasks),
-            jnp.asarray(np.concatenate([np.asarray(p[1]) for p in parts]), dtype), cat([p[2] for p in parts]),
-            cat([p[3] for p in parts]))  # fmt: skip
+    plants = runner.nominal_plants(np.concatenate([np.asarray(p[1]) for p in parts]))
+    b = len(plants.object_mass_scale)
+    no_lag = jnp.zeros(b, jnp.int32), jnp.zeros((b, runner.n_windows_for(exp0)), jnp.int32)
+    args = (runner.mx, runner.d0, cat([p[0] for p in parts]), cat(tasks), plants, cat([p[2] for p in parts]),
+            cat([p[3] for p in parts]), *no_lag)  # fmt: skip
     return _Program(fn, args, order, n_mc + 1)
 
 
