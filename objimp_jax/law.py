@@ -77,7 +77,9 @@ from objimp_jax.params import (
     FEXT_COMMANDED,
     VARIANT_MASTER_SLAVE,
     VARIANT_NO_DISTRIBUTION,
+    VARIANT_PER_WORLD,
     VARIANT_SYMMETRIC,
+    VARIANTS,
     Gains,
 )
 
@@ -224,7 +226,8 @@ def object_module(
     """One cycle of the object module: eq. 11–15, or the baseline named by ``g.variant``.
 
     Args:
-      g: gains (``g.variant`` is static: it picks the module at trace time).
+      g: gains (``g.variant`` is static: it picks the module at trace time; with
+        ``"per_world"`` the traced ``g.variant_index`` picks it, through ``lax.switch``).
       obj: the controller's nominal object (mass, inertia about O).
       grasps: grasp set (grasp frames fixed on the object, nominal).
       state: the module's memory.
@@ -236,6 +239,11 @@ def object_module(
     Returns:
       The cycle's outputs and the next state.
     """
+    if g.variant == VARIANT_PER_WORLD:
+        branches = [
+            lambda g, *rest, v=v: object_module(g.replace(variant=v), *rest) for v in VARIANTS
+        ]  # fmt: skip
+        return jax.lax.switch(g.variant_index, branches, g, obj, grasps, state, meas, cmd, dt, g_world)
     if g.variant == VARIANT_SYMMETRIC:
         return _symmetric_module(g, obj, grasps, state, meas, cmd, dt, g_world)
     if g.variant == VARIANT_MASTER_SLAVE:

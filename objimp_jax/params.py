@@ -33,6 +33,9 @@ VARIANT_SYMMETRIC = "symmetric"
 VARIANT_MASTER_SLAVE = "master_slave"
 VARIANT_NO_DISTRIBUTION = "no_distribution"
 VARIANTS = (VARIANT_LAW, VARIANT_SYMMETRIC, VARIANT_MASTER_SLAVE, VARIANT_NO_DISTRIBUTION)
+# Not a module of its own: the module named by the traced ``Gains.variant_index`` runs, so
+# worlds of different variants share one compiled rollout (see :func:`per_world_variant`).
+VARIANT_PER_WORLD = "per_world"
 
 
 @pytree_dataclass
@@ -60,7 +63,10 @@ class Gains:
         external-force estimate (eq. 9).
       variant: static, the object module: ``"object_impedance"`` (this paper's law, the
         default) or a baseline, ``"symmetric"``, ``"master_slave"``, ``"no_distribution"``
-        (see :mod:`objimp_jax.law`). Static, so each variant compiles once.
+        (see :mod:`objimp_jax.law`). Static, so each variant compiles once; or
+        ``"per_world"`` (:func:`per_world_variant`), where ``variant_index`` picks it.
+      variant_index: () int32, the position of the variant in :data:`VARIANTS`; traced, so
+        a batch of worlds may mix variants. Read only when ``variant`` is ``"per_world"``.
     """
 
     kp: Array
@@ -75,6 +81,7 @@ class Gains:
     dls_lambda: Array
     sigma_threshold: Array
     fext_filter_tau: Array
+    variant_index: Array
     fext_mode: str = static_field(default=FEXT_IDEAL)
     variant: str = static_field(default=VARIANT_LAW)
 
@@ -86,6 +93,15 @@ def check_variant(variant: Any) -> str:
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         raise ObjimpError(f"variant: unknown {variant!r}{hint}; known: {', '.join(VARIANTS)}")
     return variant
+
+
+def per_world_variant(g: Gains) -> Gains:
+    """``g`` with the object module chosen by its traced ``variant_index``: gains of
+    different variants made so can be stacked into one batch and run by one compiled
+    rollout. Every variant's module is then evaluated in each cycle (under ``vmap`` a
+    ``lax.switch`` on a batched index selects among all branches), which costs little
+    beside the physics."""
+    return g.replace(variant=VARIANT_PER_WORLD)
 
 
 def _six(name: str, value: Any, dtype: Any) -> Array:
@@ -175,6 +191,7 @@ def make_gains(
         dls_lambda=jnp.asarray(dls_lambda, dtype),
         sigma_threshold=jnp.asarray(sigma_threshold, dtype),
         fext_filter_tau=jnp.asarray(fext_filter_tau, dtype),
+        variant_index=jnp.asarray(VARIANTS.index(variant), jnp.int32),
         fext_mode=fext_mode,
         variant=variant,
     )
@@ -218,4 +235,8 @@ def validate_gains(g: Gains, grasps: GraspSet) -> None:
             raise ObjimpError(f"{name}: must be symmetric positive definite")
     if g.fext_mode not in FEXT_MODES:
         raise ObjimpError(f"fext_mode: expected one of {', '.join(FEXT_MODES)}, got {g.fext_mode!r}")
-    check_variant(g.variant)
+    index = np.asarray(g.variant_index)
+    if index.shape != () or not 0 <= int(index) < len(VARIANTS):
+        raise ObjimpError(f"variant_index: expected one integer in [0, {len(VARIANTS)}), got {index.tolist()}")
+    if g.variant != VARIANT_PER_WORLD and VARIANTS[int(index)] != check_variant(g.variant):
+        raise ObjimpError(f"variant_index: {int(index)} names {VARIANTS[int(index)]!r}, but variant is {g.variant!r}")

@@ -104,12 +104,11 @@ class Controller:
 
 def nominal_controller(scene: Scene, gains: Gains, timing: Timing, dtype: Any = jnp.float32) -> Controller:
     """The controller whose models are the scene's nominal ones."""
-    cast = lambda t: jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), t)  # noqa: E731
     return Controller(
-        gains=cast(gains),
-        obj=cast(scene.obj_params),
-        grasps=cast(scene.grasps),
-        arms=cast(scene.arm_params),
+        gains=_cast_floats(gains, dtype),  # its variant_index stays an integer
+        obj=_cast_floats(scene.obj_params, dtype),
+        grasps=_cast_floats(scene.grasps, dtype),
+        arms=_cast_floats(scene.arm_params, dtype),
         g_world=jnp.asarray(scene.g_world, dtype),
         object_dt=jnp.asarray(timing.object_every * scene.dt, dtype),
     )
@@ -489,10 +488,22 @@ def mjx_home(scene: Scene, dtype: Any = jnp.float32):
     """``(mx, d0)``: the MJX model and the home state, in ``dtype``."""
     mx = mjx.put_model(scene.model)
     d0 = mjx.put_data(scene.model, home_data(scene))
+    # astype keeps the model's numpy fields numpy (MJX indexes with them at trace time)
     cast = lambda t: jax.tree_util.tree_map(  # noqa: E731
         lambda x: x.astype(dtype) if hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jnp.floating) else x, t
     )
     return cast(mx), cast(d0)
+
+
+def _cast_floats(tree: Any, dtype: Any) -> Any:
+    """``tree`` as JAX arrays, its floating-point leaves in ``dtype``; integer leaves keep
+    their type."""
+
+    def cast(x):
+        x = jnp.asarray(x)
+        return x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x
+
+    return jax.tree_util.tree_map(cast, tree)
 
 
 __all__ = [

@@ -68,7 +68,8 @@ def test_validate_catches_gains_edited_after_construction():
 def test_gains_are_a_pytree_with_static_mode():
     g = params.make_gains(BAR, fext_mode="commanded")
     leaves, tree = jax.tree_util.tree_flatten(g)
-    assert len(leaves) == 12
+    assert len(leaves) == 13  # the twelve gains and the traced variant index
+    assert g.variant_index.dtype == jnp.int32 and int(g.variant_index) == params.VARIANTS.index(g.variant)
     assert jax.tree_util.tree_unflatten(tree, leaves).fext_mode == "commanded"
     doubled = jax.tree_util.tree_map(lambda x: 2 * x, g)
     np.testing.assert_allclose(doubled.kp, 2 * g.kp)
@@ -87,11 +88,17 @@ def test_unknown_variant_is_one_line_naming_the_known_ones(bad):
         params.validate_gains(params.make_gains(BAR).replace(variant=str(bad)), BAR)
 
 
-def test_variant_is_static_and_changes_the_tree_not_the_leaves():
+def test_variant_is_static_and_changes_the_tree_not_the_gains():
+    """The static variant changes the tree (one compile per variant); the leaves differ only
+    in the traced index, so ``per_world_variant`` gives both the same tree (one batch)."""
     a, b = params.make_gains(BAR), params.make_gains(BAR, variant="master_slave")
     assert a.variant == params.VARIANT_LAW and b.variant == "master_slave"
     la, ta = jax.tree_util.tree_flatten(a)
     lb, tb = jax.tree_util.tree_flatten(b)
     assert ta != tb and len(la) == len(lb)
-    for x, y in zip(la, lb, strict=True):
-        np.testing.assert_array_equal(x, y)
+    for name in ("kp", "kv", "q_weights", "int_kp", "int_ki", "ideal_inertia"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert int(a.variant_index) == 0 and int(b.variant_index) == params.VARIANTS.index("master_slave")
+    pa, pb = params.per_world_variant(a), params.per_world_variant(b)
+    assert jax.tree_util.tree_structure(pa) == jax.tree_util.tree_structure(pb)
+    params.validate_gains(pa, BAR)
