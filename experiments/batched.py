@@ -49,16 +49,6 @@ def precision(name: str):
         jax.config.update("jax_enable_x64", previous)
 
 
-def world_metrics(kind: str, out: rollout.Rollout) -> dict[str, jax.Array]:
-    """The experiment's metrics of one world (traced), with ``pass`` and the run's flags."""
-    m = metrics.free_motion_metrics(out.records) if kind == "free" else metrics.contact_metrics(out.records)
-    m["pass"] = metrics.overall_pass(m, out.diverged)
-    m["diverged"] = out.diverged
-    m["near_singular"] = out.near_singular
-    m["torque_saturated"] = out.saturated
-    return m
-
-
 @functools.cache
 def _batched(
     scene_name: str,
@@ -79,7 +69,7 @@ def _batched(
         lat = (delay, jitter) if latency else ()
         d0 = d0.replace(qpos=perturb.held_home(scene, d0.qpos, pert))
         out = run(perturb.apply(mx0, scene, pert), d0, ctrl, task, noise, key, *lat)
-        return world_metrics(kind, out)
+        return metrics.rollout_metrics(kind, out, scene.grasps)
 
     task_axis = 0 if task_per_world else None
     return scene, jax.jit(jax.vmap(one, in_axes=(None, None, 0, task_axis, 0, 0, 0, 0, 0))), {}

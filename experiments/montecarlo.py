@@ -360,7 +360,7 @@ def replay(path: str | pathlib.Path, out: str | pathlib.Path) -> dict[str, Any]:
             "experiment": exp,
             "scene": runner.scene,
             "rollout": res,
-            "metrics": reproduce.experiment_metrics(exp, res),
+            "metrics": reproduce.experiment_metrics(exp, res, runner.scene.grasps),
             "engine": "mjx",
             "compile_s": t1 - t0,
             "run_s": t2 - t1,

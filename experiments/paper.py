@@ -18,17 +18,16 @@ Beyond the paper (same gains and bounds):
   5 N along its contact normal (an internal force, held by the two rigid grasps); its
   internal force is then the command, and the ±1 N bound applies to the error.
 
-``objimp_jax.metrics`` splits the hands' wrenches into manipulating and internal parts
-over all six axes of every hand, whatever the grasp type. Where a grasp cannot push in
-some direction that split counts as "internal" the load the other hands carry for it: in
-tri-frictionless the frictionless hand carries no weight, and the metric reports about
-m g / 3 = 2.45 N of internal force along Z although the hands squeeze nothing. The bound
-on the transmitted components (``tests/test_scene_triple.py``,
-``transmitted_internal_force``) is the one the law controls. In tri-frictionless-push the
-commanded push is not held: the measured push swings between about 0.2 and 7 N around
-its 3.3 N null-space command, at about 4 Hz, with the paper's internal-force PI gains and
-with the PI off alike (C engine): the squeeze mode through a frictionless contact is
-poorly damped; open.
+Internal force at non-rigid grasps. Over all six axes of every hand, the split of the
+hands' wrenches into manipulating and internal parts would count as "internal" the load
+the other hands carry for a grasp that cannot push in some direction: in tri-frictionless
+the frictionless hand carries no weight, and that split reads about m g / 3 = 2.45 N along
+Z although the hands squeeze nothing. ``objimp_jax.metrics`` is therefore given the scene's
+grasp set and, where a grasp is not rigid, splits only the transmitted components (the
+quantity the law controls). In tri-frictionless-push the commanded push is not held: the
+measured push swings between about 0.2 and 7 N around its 3.3 N null-space command, at
+about 4 Hz, with the paper's internal-force PI gains and with the PI off alike (C engine):
+the squeeze mode through a frictionless contact is poorly damped; open.
 
 Trajectories (digest §6.7): a quintic (minimum-jerk) blend, starting after 0.3 s of
 holding still and lasting 2.0 s (fig4, fig4-rot; peak speed 0.11 m/s and 0.33 rad/s),

@@ -69,7 +69,7 @@ def run_experiment(
         t_compiled = t_start
         out = rollout.run_c(scene, ctrl, task, timing, n_windows)
     t_end = time.perf_counter()
-    m = experiment_metrics(exp, out)
+    m = experiment_metrics(exp, out, scene.grasps)
     return {
         "experiment": exp,
         "scene": scene,
@@ -91,17 +91,10 @@ def _compiled(scene_name: str, coulomb_scale: float, timing: rollout.Timing, dur
     return scene, fn
 
 
-def experiment_metrics(exp: paper.Experiment, out: rollout.Rollout) -> dict[str, Any]:
-    rec = out.records
-    if exp.kind == "free":
-        m = metrics.free_motion_metrics(rec)
-    else:
-        m = metrics.contact_metrics(rec)
-    m["pass"] = metrics.overall_pass(m, out.diverged)
-    m["diverged"] = out.diverged
-    m["near_singular"] = out.near_singular
-    m["torque_saturated"] = out.saturated
-    return jax.tree_util.tree_map(np.asarray, m)
+def experiment_metrics(exp: paper.Experiment, out: rollout.Rollout, grasps=None) -> dict[str, Any]:
+    """:func:`objimp_jax.metrics.rollout_metrics` of one run, as numpy (``grasps``: the
+    scene's, for the internal wrench at non-rigid grasps)."""
+    return jax.tree_util.tree_map(np.asarray, metrics.rollout_metrics(exp.kind, out, grasps))
 
 
 def jsonable(m: dict[str, Any]) -> dict[str, Any]:

@@ -8,6 +8,14 @@ are moved to the centre of mass, ``F = W f`` with ``W = [[I, 0], [(p_i − p_o)^
 blocks; the internal part is the part of ``f`` that does not reach ``F``,
 ``f_int = (I − W⁺ W) f`` (Moore–Penrose, the same for every arm): for two arms squeezing
 a bar it is ``±`` half the difference of their pulls.
+
+Non-rigid grasps. Where a grasp transmits less than a full wrench (a point contact: no
+moment; a frictionless contact: the normal force only), the six-axis split above would
+count as internal the load a hand cannot carry (e.g. the weight the frictionless hand
+cannot hold). Given the grasp set, the split is made over the transmitted components
+instead: each hand's wrench is taken to its grasp frame, ``Sᵀ`` keeps what the grasp
+transmits, the internal part is ``(I − W_S⁺ W_S) f_S`` with ``W_S`` at the actual pose, and
+it is reported back in world axes. For rigid grasps both splits are the same.
 """
 
 from __future__ import annotations
@@ -17,7 +25,8 @@ import jax.numpy as jnp
 from jax import Array
 
 from objimp_jax import se3
-from objimp_jax.rollout import Record
+from objimp_jax.grasp import GraspSet
+from objimp_jax.rollout import Record, Rollout
 
 # Bounds of the paper (experiment 1, figure 4; experiment 2, figure 5), SI units.
 POS_ERR_BOUND = 1.0e-3  # m, every axis
@@ -41,8 +50,41 @@ def internal_wrenches(grasp_pos_w: Array, grasp_wrench_w: Array, obj_pos: Array)
     return f_int.reshape(k, 6)
 
 
-def _internal_series(rec: Record) -> Array:
-    return jax.vmap(internal_wrenches)(rec.grasp_pos_w, rec.grasp_wrench_w, rec.obj_pos)  # (T, k, 6)
+def internal_wrenches_transmitted(
+    grasp_pos_w: Array, grasp_wrench_w: Array, obj_pos: Array, R_world_grasp: Array, S: Array
+) -> Array:
+    """(k, 6) internal part of the hands' *transmitted* wrench components at one instant,
+    world axes, about each grasp point (see the module docstring).
+
+    Args:
+      grasp_pos_w, grasp_wrench_w, obj_pos: as :func:`internal_wrenches`.
+      R_world_grasp: (k, 3, 3) orientation of each grasp frame in the world.
+      S: (6k, d) the grasp set's selection matrix (eq. 1).
+    """
+    k, dtype = grasp_pos_w.shape[0], obj_pos.dtype
+    eye, z = jnp.eye(3, dtype=dtype), jnp.zeros((3, 3), dtype)
+    T = [jnp.block([[R, z], [z, R]]) for R in R_world_grasp]  # grasp axes -> world axes
+    W = jnp.concatenate(
+        [jnp.block([[eye, z], [se3.hat(grasp_pos_w[i] - obj_pos), eye]]) @ T[i] for i in range(k)], axis=1
+    )
+    S = jnp.asarray(S, dtype)
+    W_S = W @ S  # (6, d)
+    f = S.T @ jnp.concatenate([T[i].T @ grasp_wrench_w[i] for i in range(k)])  # transmitted components
+    f_int = S @ (f - jnp.linalg.pinv(W_S) @ (W_S @ f))  # (6k,), grasp axes
+    return jnp.stack([T[i] @ f_int[6 * i : 6 * i + 6] for i in range(k)])
+
+
+def internal_series(rec: Record, grasps: GraspSet | None = None) -> Array:
+    """(T, k, 6): the six-axis split, or for a grasp set with non-rigid grasps the split of
+    the transmitted components."""
+    if grasps is None or all(kd == "rigid" for kd in grasps.kinds):
+        return jax.vmap(internal_wrenches)(rec.grasp_pos_w, rec.grasp_wrench_w, rec.obj_pos)
+
+    def one(p, F, p_o, q_o):
+        R_wg = jnp.einsum("ij,kjl->kil", se3.quat_to_rot(q_o), jnp.asarray(grasps.R_obj_grasp, p_o.dtype))
+        return internal_wrenches_transmitted(p, F, p_o, R_wg, grasps.S)
+
+    return jax.vmap(one)(rec.grasp_pos_w, rec.grasp_wrench_w, rec.obj_pos, rec.obj_quat)
 
 
 def orientation_error_series(rec: Record) -> Array:
@@ -54,8 +96,9 @@ def orientation_error_series(rec: Record) -> Array:
     return jax.vmap(one)(rec.obj_quat, rec.obj_quat_cmd)
 
 
-def free_motion_metrics(rec: Record, start: float = 0.0) -> dict[str, Array]:
-    """Figure 4 bounds over the run from ``start`` on (the whole run by default).
+def free_motion_metrics(rec: Record, start: float = 0.0, grasps: GraspSet | None = None) -> dict[str, Array]:
+    """Figure 4 bounds over the run from ``start`` on (the whole run by default); with
+    ``grasps`` of non-rigid types the internal wrench counts only transmitted components.
 
     Returns peak position error per axis (m), peak internal force and moment per axis
     (over arms), the peak internal force along world Y, the peak orientation error, and
@@ -63,7 +106,7 @@ def free_motion_metrics(rec: Record, start: float = 0.0) -> dict[str, Array]:
     """
     mask = (rec.t >= start)[:, None]
     pos_err = jnp.max(jnp.where(mask, jnp.abs(rec.obj_pos - rec.obj_pos_cmd), 0.0), axis=0)
-    f_int = jnp.abs(_internal_series(rec))  # (T, k, 6)
+    f_int = jnp.abs(internal_series(rec, grasps))  # (T, k, 6)
     f_int = jnp.where(mask[:, :, None], f_int, 0.0)
     int_force = jnp.max(f_int[..., :3], axis=(0, 1))
     int_moment = jnp.max(f_int[..., 3:], axis=(0, 1))
@@ -81,15 +124,16 @@ def free_motion_metrics(rec: Record, start: float = 0.0) -> dict[str, Array]:
     return out
 
 
-def contact_metrics(rec: Record) -> dict[str, Array]:
+def contact_metrics(rec: Record, grasps: GraspSet | None = None) -> dict[str, Array]:
     """Figure 5 bounds: from 1 s after first contact, |contact force| within 10 ± 0.5 N and
-    internal force below 1 N, and the run goes on at least 2 s after contact."""
+    internal force below 1 N, and the run goes on at least 2 s after contact (``grasps``:
+    as :func:`free_motion_metrics`)."""
     touching = rec.scale > CONTACT_THRESHOLD
     t_first = jnp.min(jnp.where(touching, rec.t, jnp.inf))
     window = rec.t >= t_first + SETTLE_AFTER_CONTACT
     force = jnp.abs(rec.env_wrench_w[:, 2])
     f_err = jnp.max(jnp.where(window, jnp.abs(force - FORCE_CMD), 0.0))
-    f_int = jnp.abs(_internal_series(rec))
+    f_int = jnp.abs(internal_series(rec, grasps))
     int_force = jnp.max(jnp.where(window[:, None, None], f_int[..., :3], 0.0), axis=(0, 1))
     force_mean = jnp.sum(jnp.where(window, force, 0.0)) / jnp.maximum(jnp.sum(window), 1)
     held = rec.t[-1] - t_first
@@ -103,6 +147,18 @@ def contact_metrics(rec: Record) -> dict[str, Array]:
         "pass_int_force": jnp.isfinite(t_first) & jnp.all(int_force < INT_FORCE_BOUND),
         "pass_hold": held >= HOLD_AFTER_CONTACT,
     }
+
+
+def rollout_metrics(kind: str, out: Rollout, grasps: GraspSet | None = None) -> dict[str, Array]:
+    """The metrics of one run (traced) of an experiment of ``kind`` (``"free"``: figure 4,
+    else figure 5), with ``pass`` and the run's flags; ``grasps``: the scene's grasp set,
+    read where it has non-rigid grasps (the internal wrench of transmitted components)."""
+    m = free_motion_metrics(out.records, grasps=grasps) if kind == "free" else contact_metrics(out.records, grasps)
+    m["pass"] = overall_pass(m, out.diverged)
+    m["diverged"] = out.diverged
+    m["near_singular"] = out.near_singular
+    m["torque_saturated"] = out.saturated
+    return m
 
 
 def overall_pass(metrics: dict[str, Array], diverged: Array) -> Array:

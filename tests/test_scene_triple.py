@@ -149,14 +149,13 @@ def test_slider_with_one_slide_joint_is_refused(monkeypatch):
 
 
 def transmitted_internal_force(grasps: grasp.GraspSet, rec) -> np.ndarray:
-    """(T, d) internal part of the hands' *transmitted* wrench components.
+    """(T, d) internal part of the hands' *transmitted* wrench components, in grasp axes,
+    computed here in numpy from the definition (the reference for
+    :func:`objimp_jax.metrics.internal_series` with a grasp set).
 
     Each true hand wrench (world axes, about its grasp point) is taken to its grasp frame,
     only the components its grasp can transmit are kept (``Sᵀ``), and the part in the null
-    space of ``W_S`` (Moore–Penrose) is the internal one. For rigid grasps this is the
-    internal wrench of ``objimp_jax.metrics`` in grasp axes; where a grasp transmits less
-    it does not count the directions the grasp cannot push in (metrics' full six-axis split
-    would, e.g. the weight the frictionless hand cannot carry).
+    space of ``W_S`` (Moore–Penrose, at the nominal grasp geometry) is the internal one.
     """
     W_S = np.asarray(grasp.grasp_matrix(grasps))
     N = np.eye(grasps.d) - np.linalg.pinv(W_S) @ W_S
@@ -202,7 +201,18 @@ def test_law_holds_the_plate_with_every_grasp_type():
     # The commanded descent has begun (so the check is not of a plate at rest).
     assert float(rec.obj_pos[0, 2] - rec.obj_pos[-1, 2]) > 0.0
     np.testing.assert_array_equal(np.asarray(task.f_int_d), 0.0)
-    assert np.abs(transmitted_internal_force(scene.grasps, rec)).max() < metrics.INT_FORCE_BOUND
+    ref = transmitted_internal_force(scene.grasps, rec)
+    assert np.abs(ref).max() < metrics.INT_FORCE_BOUND
+    # The metric's split of the transmitted components (at the actual pose, reported in
+    # world axes) has the same size per grasp as the reference's; the six-axis split
+    # counts more (the weight the frictionless hand cannot carry).
+    got = np.asarray(metrics.internal_series(rec, scene.grasps))  # (T, k, 6)
+    comp = np.split(ref, np.cumsum(scene.grasps.dims)[:-1], axis=1)
+    for i, c in enumerate(comp):
+        np.testing.assert_allclose(np.linalg.norm(got[:, i], axis=1), np.linalg.norm(c, axis=1), atol=2e-3)
+    assert np.abs(np.asarray(metrics.internal_series(rec))[..., :3]).max() > 2 * np.abs(got[..., :3]).max()
+    m_t = metrics.free_motion_metrics(rec, grasps=scene.grasps)
+    assert bool(m_t["pass_int_force"]) and float(np.max(m_t["int_force_max_N"])) < metrics.INT_FORCE_BOUND
     f_w = np.asarray(rec.grasp_wrench_w[:, :, :3])
     # Point contact (b): no moment about it, and it carries about its share of the weight.
     assert np.abs(np.asarray(rec.grasp_wrench_w[:, 1, 3:])).max() < 1e-3

@@ -6,7 +6,7 @@ the :class:`~tuning.objective.ObjectiveSpec`. It compiles two programs, each onc
 batch shape:
 
 * ``evaluate``: a ``jax.vmap`` over (gains, world) pairs of one closed-loop rollout, returning
-  the surrogate, the true metrics and pass flags (:func:`experiments.batched.world_metrics`)
+  the surrogate, the true metrics and pass flags (:func:`objimp_jax.metrics.rollout_metrics`)
   and two per-tick series for plots. Grid and random search, held-out evaluation and the
   paper's gains all go through it.
 * ``gradient``: for one ``theta`` shared by a batch of worlds, the per-world surrogate and
@@ -42,7 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments import batched, paper
-from objimp_jax import plant, rollout
+from objimp_jax import metrics, plant, rollout
 from objimp_jax.params import Gains
 from tuning import objective
 from tuning.space import Space
@@ -84,18 +84,18 @@ class Problem:
 
         def evaluate_one(gains, mx0, d0, ctrl, obj_scale, noise, key):
             J, parts, out = world(gains, mx0, d0, ctrl, obj_scale, noise, key)
-            m = batched.world_metrics(kind, out)
+            m = metrics.rollout_metrics(kind, out, scene.grasps)
             rec = out.records
             series = {
                 "pos_err_m": jnp.max(jnp.abs(rec.obj_pos - rec.obj_pos_cmd), axis=-1),
-                "int_force_N": jnp.max(jnp.abs(objective._internal_series(rec)[..., :3]), axis=(-2, -1)),
+                "int_force_N": jnp.max(jnp.abs(metrics.internal_series(rec)[..., :3]), axis=(-2, -1)),
             }
             return {"J": J, **parts, "metrics": m, "series": series}
 
         def value_and_jac_one(theta, mx0, d0, ctrl, obj_scale, noise, key):
             def f(th):
                 J, parts, out = world(space.gains(th, self.base), mx0, d0, ctrl, obj_scale, noise, key)
-                return J, {"J": J, **parts, "metrics": batched.world_metrics(kind, out)}
+                return J, {"J": J, **parts, "metrics": metrics.rollout_metrics(kind, out, scene.grasps)}
 
             jac, aux = jax.jacfwd(f, has_aux=True)(theta)
             jac = jnp.where(jnp.isfinite(jac) & (aux["J"] < objective.PENALTY), jac, 0.0)

@@ -71,13 +71,9 @@ def _smooth_abs(x: Array) -> Array:
     return jnp.sqrt(x * x + _EPS * _EPS)
 
 
-def _internal_series(rec: Record) -> Array:
-    return jax.vmap(metrics.internal_wrenches)(rec.grasp_pos_w, rec.grasp_wrench_w, rec.obj_pos)  # (T, k, 6)
-
-
 def normalised_terms(kind: str, rec: Record) -> Array:
     """(N,) every bounded quantity of one world over its bound, flattened (≥ 0)."""
-    f_int = _internal_series(rec)
+    f_int = metrics.internal_series(rec)
     if kind == "free":
         pos = _smooth_abs(rec.obj_pos - rec.obj_pos_cmd) / metrics.POS_ERR_BOUND
         force = _smooth_abs(f_int[..., :3]) / metrics.INT_FORCE_BOUND
