@@ -15,7 +15,10 @@ import time
 from objimp_jax.errors import ObjimpError
 
 
-def _configure_jax(device: str, args: argparse.Namespace | None = None) -> None:
+def configure_jax(device: str, args: argparse.Namespace | None = None) -> None:
+    """JAX as every batched run of this project needs it (call before JAX starts a backend):
+    the CPU scheduler flag, x64 available, full-precision float32 matrix products, and
+    ``--device`` honoured. Also used by ``experiments.baselines.run``."""
     # Set before JAX is imported: the CPU scheduler setting avoids stalls of batched MJX on
     # small CPUs; float64 makes single-world CPU reproductions match the C engine closely.
     flags = os.environ.get("XLA_FLAGS", "")
@@ -242,7 +245,7 @@ def _init_distributed(args: argparse.Namespace) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        _configure_jax(args.device, args)
+        configure_jax(args.device, args)
         return args.func(args)
     except ObjimpError as e:
         print(f"objimp: error: {e}", file=sys.stderr)

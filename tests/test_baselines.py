@@ -74,6 +74,30 @@ def _close(a, b, tol=1e-9):
     np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=tol, atol=tol)
 
 
+# --- one compiled module for every variant --------------------------------------------
+
+
+def test_per_world_variant_runs_each_worlds_own_module_in_one_batch():
+    """Gains of every variant, made ``per_world`` and stacked, run under one ``vmap``; each
+    world's outputs and state equal that variant's own (static) module."""
+    rng = np.random.default_rng(7)
+    meas, _ = _measurement(rng)
+    cmd = _command(rng, meas, r=[0.0, 0.0, -0.03])
+    state = _state(rng)
+    gains = [params.make_gains(BAR, dtype=jnp.float64, variant=v, q_weights=(1.0, 2.0)) for v in params.VARIANTS]
+    want = [law.object_module(g, OBJ, BAR, state, meas, cmd, DT, G_WORLD) for g in gains]
+    batch = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[params.per_world_variant(g) for g in gains])
+    got = jax.jit(jax.vmap(lambda g: law.object_module(g, OBJ, BAR, state, meas, cmd, DT, G_WORLD)))(batch)
+    for i, w in enumerate(want):
+        jax.tree_util.tree_map(lambda a, b, i=i: _close(a[i], b), got, w)
+    # the variants differ here, so the check above can fail
+    assert not np.allclose(np.asarray(want[0][0].F_wrist_d), np.asarray(want[1][0].F_wrist_d))
+    with pytest.raises(params.ObjimpError, match="variant_index: 1 names 'symmetric'"):
+        params.validate_gains(gains[0].replace(variant_index=jnp.asarray(1, jnp.int32)), BAR)
+    with pytest.raises(params.ObjimpError, match="variant_index: expected one integer"):
+        params.validate_gains(params.per_world_variant(gains[0]).replace(variant_index=jnp.asarray(9)), BAR)
+
+
 # --- the default is this law, unchanged ---------------------------------------------------
 
 
@@ -275,3 +299,35 @@ def test_runner_speeds_and_refusals(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "unknown controller 'pid'" in err and "\n" not in err and not out.exists()
     assert run.main(["--out", str(out), "--quick", "--device", "gpu"]) == 2
+
+
+def test_merge_adds_another_runs_cells_and_the_table_names_their_run(tmp_path):
+    """``--merge``: cells of an earlier run with other settings join the table (this run's
+    cells win where both have one), each row names its run, and a folder without a
+    readable results.json is refused in one line."""
+    import json
+
+    from experiments.baselines import report, run
+
+    def doc(device, worlds, cells):
+        st = {"device": device, "quick": False, "worlds": worlds, "seed": 0, "precision": "float32"}
+        head = {"settings": st, "command": f"run {device}", "date_utc": "d", "machine": "m",
+                "versions": {"jax": "j", "mujoco": "mj"}, "wall_s": 1.0}  # fmt: skip
+        return head, {f"{e}_1x_{c}": {"experiment": e, "speed": 1, "controller": c, "settings": st,
+                                      "int_force_max_N": v, "nominal_pass": True, "nominal_diverged": False,
+                                      "contact_force_err_max_N": v} for e, c, v in cells}  # fmt: skip
+
+    h_cpu, c_cpu = doc("cpu", 4, [("fig5", "law", 0.5), ("fig5", "symmetric", 4.0), ("fig4", "law", 9.0)])
+    (tmp_path / "cpu").mkdir()
+    (tmp_path / "cpu" / "results.json").write_text(json.dumps({**h_cpu, "cells": c_cpu}))
+    h_gpu, cells = doc("gpu", 256, [("fig4", "law", 0.1)])
+    heads = run._merge(tmp_path / "cpu", cells)
+    assert heads == [h_cpu] and cells["fig4_1x_law"]["int_force_max_N"] == 0.1  # this run's cell kept
+    assert {"fig5_1x_law", "fig5_1x_symmetric"} <= set(cells)
+    md = report.table({"runs": [h_gpu, *heads], "cells": cells})
+    rows = {r.split("|")[1].strip() + r.split("|")[3].strip(): r for r in md.splitlines()[2:]}
+    assert rows["fig4this law (Q = I)"].rstrip().endswith("| 1 |")
+    assert rows["fig5symmetric, no object dynamics"].rstrip().endswith("| 2 |")
+    assert "MuJoCo C engine" in report.describe(h_cpu["settings"]) and "256" in report.describe(h_gpu["settings"])
+    with pytest.raises(params.ObjimpError, match=r"no readable results\.json"):
+        run._merge(tmp_path / "missing", {})

@@ -53,12 +53,34 @@ def _mc(c: dict[str, Any]) -> str:
     return f"{100 * mc['pass_rate']:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}] of {mc['n_worlds']}{div}{why}"
 
 
+def runs(doc: dict[str, Any]) -> list[dict[str, Any]]:
+    """The runs whose cells the table holds (one unless ``--merge`` added others)."""
+    return doc.get("runs") or [doc]
+
+
+def describe(settings: dict[str, Any]) -> str:
+    """A run's settings in words."""
+    gpu = settings["device"] == "gpu"
+    prec = settings.get("precision", "float32" if gpu else "float64")
+    engine = f"batched MJX, {prec}" if gpu else f"MuJoCo C engine, {prec}"
+    quick = ", quick (shortened horizons and moves)" if settings.get("quick") else ", full horizons"
+    return f"{engine}{quick}, {settings['worlds']} Monte Carlo worlds per cell"
+
+
+def _run_number(doc: dict[str, Any], cell: dict[str, Any]) -> str:
+    for i, r in enumerate(runs(doc), 1):
+        if r.get("settings") == cell.get("settings"):
+            return str(i)
+    return "?"
+
+
 def table(doc: dict[str, Any]) -> str:
+    several = len(runs(doc)) > 1
     head = (
         "| experiment | speed | controller | pos. err. (mm) | orient. err. (mrad) | internal force (N) "
-        "| contact-force err. (N) | nominal pass | Monte Carlo pass rate [95 % CI] |"
+        "| contact-force err. (N) | nominal pass | Monte Carlo pass rate [95 % CI] |" + (" run |" if several else "")
     )
-    rows = [head, "|" + " --- |" * 9]
+    rows = [head, "|" + " --- |" * (10 if several else 9)]
     for e in EXPERIMENTS:
         for s in SPEEDS:
             for c in CONTROLLERS:
@@ -70,6 +92,7 @@ def table(doc: dict[str, Any]) -> str:
                     f"| {_fmt(x.get('rot_err_max_mrad'))} | {_fmt(x['int_force_max_N'])} "
                     f"| {_fmt(x.get('contact_force_err_max_N'))} "
                     f"| {'diverged' if x['nominal_diverged'] else ('yes' if x['nominal_pass'] else 'no')} | {_mc(x)} |"
+                    + (f" {_run_number(doc, x)} |" if several else "")
                 )
     return "\n".join(rows)
 
@@ -134,7 +157,7 @@ def claims(doc: dict[str, Any]) -> str:
         for e in EXPERIMENTS:
             for s in SPEEDS:
                 a, b = _cell(doc, e, s, "law"), _cell(doc, e, s, base)
-                if a and b and a.get("mc") and b.get("mc"):
+                if a and b and a.get("mc") and b.get("mc") and a.get("settings") == b.get("settings"):
                     pr.append(f"{e} {s}x {100 * a['mc']['pass_rate']:.0f} vs {100 * b['mc']['pass_rate']:.0f} %")
         if pr:
             lines.append(f"- Monte Carlo pass rate (law vs baseline): {'; '.join(pr)}.")
@@ -154,28 +177,26 @@ def claims(doc: dict[str, Any]) -> str:
 
 
 def markdown(doc: dict[str, Any]) -> str:
-    st = doc["settings"]
-    prec = st.get("precision", "float32" if st["device"] == "gpu" else "float64")
-    if st["device"] == "gpu":
-        status = f"Batched MJX run ({prec}), full horizons."
-    else:
-        status = (
-            f"**These are quick CPU numbers** (C engine, {prec}"
-            + (", shortened horizons and moves, few worlds" if st["quick"] else "")
-            + "): they show the trends, not the full experiments; the GPU run (command below) replaces them."
+    rs = runs(doc)
+    quick = any(r["settings"].get("quick") for r in rs)
+    lines = []
+    for i, r in enumerate(rs, 1):
+        v = r["versions"]
+        lines.append(
+            f"{i}. {describe(r['settings'])}. {r['date_utc']}; {r['machine']}; jax {v['jax']}, mujoco "
+            f"{v['mujoco']}; wall time {r['wall_s']:.0f} s. Command: `{r['command']}`"
         )
-    v = doc["versions"]
+    warn = (
+        "**Some cells are quick CPU numbers** (shortened horizons and moves, few worlds): they show the trends, "
+        "not the full experiments.\n\n"
+        if quick
+        else ""
+    )
     return f"""# Baselines on the same worlds
 
-{status}
+{warn}Runs{" (the table's last column names each cell's run)" if len(rs) > 1 else ""}:
 
-- Date: {doc["date_utc"]}; machine: {doc["machine"]}; jax {v["jax"]}, mujoco {v["mujoco"]}; wall time \
-{doc["wall_s"]:.0f} s.
-- Command: `{doc["command"]}`
-- Full run (one H100, two commands of under 10 minutes each, the second adds its cells to the
-  first's and writes the whole table): `PYTHONPATH=. python -m experiments.baselines.run --device gpu \
---worlds 256 --out out/baselines --experiments fig4 fig4-rot`, then the same with
-  `--experiments fig5 --publish`.
+{chr(10).join(lines)}
 
 Every controller runs in the same closed loop (the same plant, sensing, feedback-linearised
 arms of eq. 16, rollout and metrics); only the object module differs (`Gains.variant`,
@@ -187,7 +208,7 @@ controller's object model x N(1, 0.1), wrist force noise and bias, encoder noise
 worlds for every controller), a diverged world counting as a failure. Bounds: position
 error < 1 mm per axis, internal force < 1 N and moment < 1 N·m per axis (fig4, fig4-rot);
 contact force 10 ± 0.5 N and internal force < 1 N from 1 s after contact (fig5)
-{"(quick: fig5's 2 s hold bound is not applied; its horizon is 2.2 s)" if st["quick"] else ""}.
+{"(quick: fig5's 2 s hold bound is not applied; its horizon is 2.2 s)" if quick else ""}.
 
 {table(doc)}
 
@@ -251,7 +272,8 @@ def plot(doc: dict[str, Any], path: pathlib.Path) -> None:
             ax.set_title(f"{e}: {TRACKING[e][1] if key is None else label}", fontsize=9)
             ax.tick_params(labelsize=8)
     axs[0, 0].legend(fontsize=7)
-    fig.suptitle(f"baselines ({doc['settings']['device']}{', quick' if doc['settings']['quick'] else ''})")
+    fig.suptitle("baselines: " + "; ".join(f"run {i}: {describe(r['settings'])}" for i, r in enumerate(runs(doc), 1)),
+                 fontsize=9)  # fmt: skip
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90)

@@ -20,8 +20,8 @@ controller's model, no sensor noise) and gives the peak errors in the table; wor
 the pass rate with its Wilson 95 % interval (a diverged world fails).
 
 Devices. ``--device gpu`` runs the worlds batched on MJX in float32 through
-:class:`experiments.batched.Runner` (one compile per variant and scene: the three
-settings of this law share one). ``--device cpu`` runs each world on the MuJoCo C engine
+:class:`experiments.batched.Runner` (one compile per scene and horizon: every
+controller's worlds in one batch, the variant picked per world). ``--device cpu`` runs each world on the MuJoCo C engine
 (:func:`objimp_jax.rollout.run_c`, the same controller code, float64), which compiles only
 the controller. ``--quick`` (CPU) shortens everything so it runs on a small CPU: fig4 and
 fig4-rot move a quarter of the distance in a quarter of the time (the same peak speed)
@@ -30,7 +30,9 @@ and hold 0.15 s; fig5 runs at 4x only, for 2.2 s, so the 2 s hold bound is not a
 
 Outputs in DIR: ``cells/*.json`` (one per controller, experiment and speed; a rerun with
 the same settings reuses them), ``results.json``, ``baselines.png`` and ``RESULTS.md``;
-``--publish`` copies the last two into ``experiments/baselines/``.
+``--publish`` copies the last two into ``experiments/baselines/``. ``--merge DIR...`` adds
+the cells of earlier runs with other settings (a CPU run beside a GPU run, say) that this
+run lacks; the table names each cell's run.
 """
 
 from __future__ import annotations
@@ -213,6 +215,11 @@ def _gpu_program(pairs: list[tuple[str, int, Any, str]], n_mc: int, dtype) -> _P
         parts.append(_inputs(runner, CONTROLLERS[n][1], n_mc))
         tasks.append(jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n_mc + 1, *jnp.shape(x))), runner.task))
         order.append((e, s, n))
+    if len({CONTROLLERS[n][1].get("variant", "object_impedance") for *_, n in pairs}) > 1:
+        # one compiled rollout for every variant: each world's module picked by its index
+        from objimp_jax.params import per_world_variant
+
+        parts = [(p[0].replace(gains=per_world_variant(p[0].gains)), *p[1:]) for p in parts]
     exp0 = pairs[0][2]
     _, fn, _ = batched._batched(
         exp0.scene, exp0.coulomb_scale, runner.timing, runner.n_windows_for(exp0), exp0.kind, False, task_per_world=True
@@ -243,7 +250,7 @@ def _run_cpu(exp, names: list[str], n_mc: int, dtype) -> dict[str, dict[str, np.
     import jax
 
     from experiments import batched
-    from objimp_jax import rollout
+    from objimp_jax import metrics, rollout
 
     runner = batched.Runner(exp, dtype)
     n_windows = runner.n_windows_for(exp)
@@ -255,7 +262,7 @@ def _run_cpu(exp, names: list[str], n_mc: int, dtype) -> dict[str, dict[str, np.
             one = jax.tree_util.tree_map(lambda x, i=i: x[i], (ctrls, noise, keys))
             r = rollout.run_c(_scaled_scene(runner.scene, float(scale[i])), one[0], runner.task, runner.timing,
                               n_windows, one[1], one[2])  # fmt: skip
-            worlds.append(jax.tree_util.tree_map(np.asarray, batched.world_metrics(exp.kind, r)))
+            worlds.append(jax.tree_util.tree_map(np.asarray, metrics.rollout_metrics(exp.kind, r, runner.scene.grasps)))
         out[n] = {k: np.stack([w[k] for w in worlds]) for k in worlds[0]}
     return out
 
@@ -269,14 +276,15 @@ def _groups(names: list[str]) -> list[list[str]]:
 
 
 def _run_all_gpu(pending, n_mc: int, dtype, save) -> None:
-    """One program per scene (and horizon) and variant, holding every experiment, speed and
-    controller of that variant; all are traced and compiled side by side (threads: XLA
-    compiles in parallel), then run one after the other."""
+    """One program per scene (and horizon), holding every experiment, speed and controller
+    on it (the variants through :func:`objimp_jax.params.per_world_variant`, so one compile
+    serves them all: on a GPU the run time of these batches is set by the number of steps
+    more than by the number of worlds); the programs are traced and compiled side by side
+    (threads), then run one after the other."""
     programs: dict[tuple, list] = {}
     for e, s, exp, _, todo in pending:
         for n in todo:
-            v = CONTROLLERS[n][1].get("variant", "object_impedance")
-            programs.setdefault((exp.scene, exp.duration, v), []).append((e, s, exp, n))
+            programs.setdefault((exp.scene, exp.duration), []).append((e, s, exp, n))
     progs = {key: _gpu_program(pairs, n_mc, dtype) for key, pairs in programs.items()}
     t0 = time.perf_counter()
     with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, len(progs))) as pool:
@@ -289,7 +297,7 @@ def _run_all_gpu(pending, n_mc: int, dtype, save) -> None:
         exps = {(e, s): exp for e, s, exp, _ in programs[key]}
         for (e, s, n), r in res.items():
             save(e, s, exps[(e, s)], n, r, n_mc, wall)
-        print(f"baselines: {key[0]} {key[2]}: {len(res)} cells x {n_mc + 1} worlds in {wall:.1f} s",
+        print(f"baselines: {key[0]} {key[1]} s: {len(res)} cells x {n_mc + 1} worlds in {wall:.1f} s",
               file=sys.stderr, flush=True)  # fmt: skip
 
 
@@ -342,7 +350,7 @@ def run(args) -> dict[str, Any]:
         d = json.loads(path.read_text())
         if d.get("settings") == settings and d.get("controller") in CONTROLLERS:
             cells.setdefault(path.stem, d)
-    doc = {
+    head = {
         "settings": settings,
         "command": "python -m experiments.baselines.run " + " ".join(args.argv),
         "date_utc": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
@@ -350,8 +358,11 @@ def run(args) -> dict[str, Any]:
         + (f" ({_gpu_name()})" if args.device == "gpu" else ""),
         "versions": versions,
         "wall_s": time.perf_counter() - t_all,
-        "cells": cells,
     }
+    runs = [head]
+    for other in args.merge:
+        runs += _merge(pathlib.Path(other), cells)
+    doc = {**head, "runs": runs, "cells": cells}
     batched.write_text(out / "results.json", json.dumps(batched.jsonable(doc), indent=1) + "\n")
     from experiments.baselines import report
 
@@ -361,6 +372,23 @@ def run(args) -> dict[str, Any]:
         for f in ("RESULTS.md", "baselines.png"):
             shutil.copyfile(out / f, HERE / f)
     return doc
+
+
+def _merge(folder: pathlib.Path, cells: dict[str, Any]) -> list[dict[str, Any]]:
+    """Add the cells of an earlier run's ``results.json`` in ``folder`` that this run lacks
+    (each keeps its own settings, shown in the table); returns that run's heads."""
+    from objimp_jax.errors import ObjimpError
+
+    path = folder / "results.json"
+    try:
+        other = json.loads(path.read_text())
+        runs, theirs = other.get("runs") or [{k: v for k, v in other.items() if k != "cells"}], other["cells"]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        raise ObjimpError(f"--merge {folder}: no readable results.json ({type(e).__name__}: {e})") from None
+    added = {k: c for k, c in theirs.items() if k not in cells and c.get("controller") in CONTROLLERS}
+    cells.update(added)
+    used = {json.dumps(c.get("settings"), sort_keys=True) for c in added.values()}
+    return [r for r in runs if json.dumps(r.get("settings"), sort_keys=True) in used]
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -376,6 +404,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), metavar="NAME")
     p.add_argument("--precision", choices=("float32", "float64"), default=None,
                    help="default: float32 on gpu (MJX), float64 on cpu (C engine)")  # fmt: skip
+    p.add_argument("--merge", nargs="+", default=[], metavar="DIR",
+                   help="add the cells of earlier runs' output folders that this run lacks (their settings are kept "
+                   "and shown), e.g. a CPU run of fig5 beside a GPU run of fig4")  # fmt: skip
     p.add_argument("--publish", action="store_true", help="copy RESULTS.md and the plot to experiments/baselines/")
     a = p.parse_args(argv)
     a.argv = argv
@@ -402,11 +433,13 @@ def _gpu_name() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from objimp_jax.cli import configure_jax
     from objimp_jax.errors import ObjimpError
 
-    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
     try:
-        run(parse_args(sys.argv[1:] if argv is None else argv))
+        args = parse_args(sys.argv[1:] if argv is None else argv)
+        configure_jax(args.device)  # full-precision float32 products on the GPU, as the CLI
+        run(args)
     except ObjimpError as e:
         print(f"baselines: error: {e}", file=sys.stderr)
         return 2
