@@ -321,13 +321,17 @@ def test_merge_adds_another_runs_cells_and_the_table_names_their_run(tmp_path):
     (tmp_path / "cpu").mkdir()
     (tmp_path / "cpu" / "results.json").write_text(json.dumps({**h_cpu, "cells": c_cpu}))
     h_gpu, cells = doc("gpu", 256, [("fig4", "law", 0.1)])
-    heads = run._merge(tmp_path / "cpu", cells)
+    also = {}
+    heads = run._merge(tmp_path / "cpu", cells, also)
     assert heads == [h_cpu] and cells["fig4_1x_law"]["int_force_max_N"] == 0.1  # this run's cell kept
+    assert list(also) == ["cpu-fig4_1x_law"] and also["cpu-fig4_1x_law"]["int_force_max_N"] == 9.0
     assert {"fig5_1x_law", "fig5_1x_symmetric"} <= set(cells)
-    md = report.table({"runs": [h_gpu, *heads], "cells": cells})
+    doc = {"runs": [h_gpu, *heads], "cells": cells, "also": also}
+    md = report.table(doc)
     rows = {r.split("|")[1].strip() + r.split("|")[3].strip(): r for r in md.splitlines()[2:]}
     assert rows["fig4this law (Q = I)"].rstrip().endswith("| 1 |")
     assert rows["fig5symmetric, no object dynamics"].rstrip().endswith("| 2 |")
+    assert report.table(doc, also).splitlines()[2].rstrip().endswith("| 2 |")
     assert "MuJoCo C engine" in report.describe(h_cpu["settings"]) and "256" in report.describe(h_gpu["settings"])
     with pytest.raises(params.ObjimpError, match=r"no readable results\.json"):
-        run._merge(tmp_path / "missing", {})
+        run._merge(tmp_path / "missing", {}, {})

@@ -51,7 +51,7 @@ def test_transmitted_split_at_point_and_frictionless_grasps():
     internal part, though the six-axis split finds one; adding a null-space vector of
     ``W_S`` gives exactly that vector back."""
     rng = np.random.default_rng(4)
-    p_o, R_wo, R_og, p_og, p_w, R_wg = _geometry(rng, 3)
+    p_o, _, R_og, p_og, p_w, R_wg = _geometry(rng, 3)
     gs = grasp.make_grasp_set(("rigid", "point", "frictionless"), R_og, p_og, normals=(None, None, (0.0, 0.0, 1.0)))
     S = gs.S
     # W_S at the actual pose, world axes about the COM

@@ -74,8 +74,12 @@ def _run_number(doc: dict[str, Any], cell: dict[str, Any]) -> str:
     return "?"
 
 
-def table(doc: dict[str, Any]) -> str:
+def table(doc: dict[str, Any], cells: dict[str, Any] | None = None) -> str:
+    """The table of ``cells`` (default: the document's), in experiment, speed, controller order."""
     several = len(runs(doc)) > 1
+    by_key: dict[tuple, list] = {}
+    for c in (doc["cells"] if cells is None else cells).values():
+        by_key.setdefault((c["experiment"], c["speed"], c["controller"]), []).append(c)
     head = (
         "| experiment | speed | controller | pos. err. (mm) | orient. err. (mrad) | internal force (N) "
         "| contact-force err. (N) | nominal pass | Monte Carlo pass rate [95 % CI] |" + (" run |" if several else "")
@@ -84,16 +88,14 @@ def table(doc: dict[str, Any]) -> str:
     for e in EXPERIMENTS:
         for s in SPEEDS:
             for c in CONTROLLERS:
-                x = _cell(doc, e, s, c)
-                if x is None:
-                    continue
-                rows.append(
-                    f"| {e} | {s}x | {CONTROLLERS[c][0]} | {_fmt(x.get('pos_err_max_mm'))} "
-                    f"| {_fmt(x.get('rot_err_max_mrad'))} | {_fmt(x['int_force_max_N'])} "
-                    f"| {_fmt(x.get('contact_force_err_max_N'))} "
-                    f"| {'diverged' if x['nominal_diverged'] else ('yes' if x['nominal_pass'] else 'no')} | {_mc(x)} |"
-                    + (f" {_run_number(doc, x)} |" if several else "")
-                )
+                for x in by_key.get((e, s, c), []):
+                    nominal = "diverged" if x["nominal_diverged"] else ("yes" if x["nominal_pass"] else "no")
+                    rows.append(
+                        f"| {e} | {s}x | {CONTROLLERS[c][0]} | {_fmt(x.get('pos_err_max_mm'))} "
+                        f"| {_fmt(x.get('rot_err_max_mrad'))} | {_fmt(x['int_force_max_N'])} "
+                        f"| {_fmt(x.get('contact_force_err_max_N'))} "
+                        f"| {nominal} | {_mc(x)} |" + (f" {_run_number(doc, x)} |" if several else "")
+                    )
     return "\n".join(rows)
 
 
@@ -176,6 +178,19 @@ def claims(doc: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _also(doc: dict[str, Any]) -> str:
+    if not doc.get("also"):
+        return ""
+    return f"""
+## The same cells, measured by another run
+
+Cells of the table above measured again by another run (its settings in the list of runs),
+for instance with more Monte Carlo worlds; the comparisons below use the table above.
+
+{table(doc, doc["also"])}
+"""
+
+
 def markdown(doc: dict[str, Any]) -> str:
     rs = runs(doc)
     quick = any(r["settings"].get("quick") for r in rs)
@@ -213,7 +228,7 @@ contact force 10 ± 0.5 N and internal force < 1 N from 1 s after contact (fig5)
 {table(doc)}
 
 ![baselines](baselines.png)
-
+{_also(doc)}
 ## Where the paper's claims hold
 
 Computed from the table (the law against each baseline, cell by cell; values within 2 %

@@ -32,7 +32,8 @@ Outputs in DIR: ``cells/*.json`` (one per controller, experiment and speed; a re
 the same settings reuses them), ``results.json``, ``baselines.png`` and ``RESULTS.md``;
 ``--publish`` copies the last two into ``experiments/baselines/``. ``--merge DIR...`` adds
 the cells of earlier runs with other settings (a CPU run beside a GPU run, say) that this
-run lacks; the table names each cell's run.
+run lacks; the table names each cell's run, and the cells this run has too are shown in a
+second table (the same cells measured another way, e.g. with more Monte Carlo worlds).
 """
 
 from __future__ import annotations
@@ -359,10 +360,10 @@ def run(args) -> dict[str, Any]:
         "versions": versions,
         "wall_s": time.perf_counter() - t_all,
     }
-    runs = [head]
+    runs, also = [head], {}
     for other in args.merge:
-        runs += _merge(pathlib.Path(other), cells)
-    doc = {**head, "runs": runs, "cells": cells}
+        runs += _merge(pathlib.Path(other), cells, also)
+    doc = {**head, "runs": runs, "cells": cells, "also": also}
     batched.write_text(out / "results.json", json.dumps(batched.jsonable(doc), indent=1) + "\n")
     from experiments.baselines import report
 
@@ -374,9 +375,10 @@ def run(args) -> dict[str, Any]:
     return doc
 
 
-def _merge(folder: pathlib.Path, cells: dict[str, Any]) -> list[dict[str, Any]]:
+def _merge(folder: pathlib.Path, cells: dict[str, Any], also: dict[str, Any]) -> list[dict[str, Any]]:
     """Add the cells of an earlier run's ``results.json`` in ``folder`` that this run lacks
-    (each keeps its own settings, shown in the table); returns that run's heads."""
+    to ``cells`` (each keeps its own settings, shown in the table), and those it has to
+    ``also`` (keyed ``run-key``, shown in a table of their own); returns that run's heads."""
     from objimp_jax.errors import ObjimpError
 
     path = folder / "results.json"
@@ -385,9 +387,12 @@ def _merge(folder: pathlib.Path, cells: dict[str, Any]) -> list[dict[str, Any]]:
         runs, theirs = other.get("runs") or [{k: v for k, v in other.items() if k != "cells"}], other["cells"]
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
         raise ObjimpError(f"--merge {folder}: no readable results.json ({type(e).__name__}: {e})") from None
-    added = {k: c for k, c in theirs.items() if k not in cells and c.get("controller") in CONTROLLERS}
+    known = {k: c for k, c in theirs.items() if c.get("controller") in CONTROLLERS}
+    added = {k: c for k, c in known.items() if k not in cells}
+    kept = {f"{folder.name}-{k}": c for k, c in known.items() if k in cells}
     cells.update(added)
-    used = {json.dumps(c.get("settings"), sort_keys=True) for c in added.values()}
+    also.update(kept)
+    used = {json.dumps(c.get("settings"), sort_keys=True) for c in (*added.values(), *kept.values())}
     return [r for r in runs if json.dumps(r.get("settings"), sort_keys=True) in used]
 
 
