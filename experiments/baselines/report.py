@@ -199,7 +199,8 @@ def markdown(doc: dict[str, Any]) -> str:
         v = r["versions"]
         lines.append(
             f"{i}. {describe(r['settings'])}. {r['date_utc']}; {r['machine']}; jax {v['jax']}, mujoco "
-            f"{v['mujoco']}; wall time {r['wall_s']:.0f} s. Command: `{r['command']}`"
+            f"{v['mujoco']}; compute time of its cells {r.get('cells_wall_s', r['wall_s']):.0f} s. "
+            f"Command: `{r['command']}`"
         )
     warn = (
         "**Some cells are quick CPU numbers** (shortened horizons and moves, few worlds): they show the trends, "
@@ -286,7 +287,10 @@ def plot(doc: dict[str, Any], path: pathlib.Path) -> None:
                 ax.set_ylim(-0.05, 1.05)
             ax.set_title(f"{e}: {TRACKING[e][1] if key is None else label}", fontsize=9)
             ax.tick_params(labelsize=8)
-    axs[0, 0].legend(fontsize=7)
+    for ax in axs[0]:  # the legend on the first panel that has lines
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+            break
     fig.suptitle("baselines: " + "; ".join(f"run {i}: {describe(r['settings'])}" for i, r in enumerate(runs(doc), 1)),
                  fontsize=9)  # fmt: skip
     fig.tight_layout()

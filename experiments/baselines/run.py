@@ -313,6 +313,9 @@ def run(args) -> dict[str, Any]:
     cells: dict[str, Any] = {}
     t_all = time.perf_counter()
     with batched.precision(precision) as dtype:
+        versions = batched.versions()
+        # each cell says where it ran, so the cells of a run stopped early still do
+        where = {"machine": _machine(args.device, versions), "versions": versions}
         pending = []  # (experiment, speed, scaled experiment, Monte Carlo worlds, controllers to run)
         for e, s, mc in cells_to_run(args):
             todo = []
@@ -329,7 +332,7 @@ def run(args) -> dict[str, Any]:
         def save(e, s, exp, n, res, n_mc, wall):
             doc = {"experiment": e, "speed": s, "controller": n, "kind": exp.kind, "move": exp.move,
                    "duration_s": exp.duration, "settings": settings, "wall_s_group": wall,
-                   **_summary(exp.kind, res, n_mc, args.quick)}  # fmt: skip
+                   "date_utc": _now(), **where, **_summary(exp.kind, res, n_mc, args.quick)}  # fmt: skip
             path = out / "cells" / f"{e}_{s}x_{n}.json"
             batched.write_text(path, json.dumps(batched.jsonable(doc), indent=1) + "\n")
             cells[path.stem] = doc
@@ -345,7 +348,6 @@ def run(args) -> dict[str, Any]:
                     for n in group:
                         save(e, s, exp, n, res[n], n_mc, wall)
                     print(f"baselines: {e} {s}x {', '.join(group)}: {wall:.1f} s", file=sys.stderr, flush=True)
-        versions = batched.versions()
     # Every cell of these settings in DIR, so runs split by --experiments add up to one table.
     for path in sorted((out / "cells").glob("*.json")):
         d = json.loads(path.read_text())
@@ -354,11 +356,10 @@ def run(args) -> dict[str, Any]:
     head = {
         "settings": settings,
         "command": "python -m experiments.baselines.run " + " ".join(args.argv),
-        "date_utc": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
-        "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores; jax device {versions['device']}"
-        + (f" ({_gpu_name()})" if args.device == "gpu" else ""),
-        "versions": versions,
+        "date_utc": _now(),
+        **where,
         "wall_s": time.perf_counter() - t_all,
+        "cells_wall_s": _cells_wall(cells.values()),
     }
     runs, also = [head], {}
     for other in args.merge:
@@ -375,6 +376,42 @@ def run(args) -> dict[str, Any]:
     return doc
 
 
+def _now() -> str:
+    return datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
+
+
+def _machine(device: str, versions: dict[str, str]) -> str:
+    out = f"{platform.machine()}, {os.cpu_count()} CPU cores; jax device {versions['device']}"
+    return out + (f" ({_gpu_name()})" if device == "gpu" else "")
+
+
+def _cells_wall(cells) -> float:
+    """Compute time of the cells, s (cells computed together share their group's time)."""
+    return float(sum({float(c.get("wall_s_group", 0.0)) for c in cells}))
+
+
+def _stopped_run(folder: pathlib.Path) -> dict[str, Any]:
+    """The document of a run that stopped before writing results.json, from its cells."""
+    cells = {p.stem: json.loads(p.read_text()) for p in sorted((folder / "cells").glob("*.json"))}
+    if not cells:
+        raise FileNotFoundError(folder / "results.json")
+    runs = []
+    for c in cells.values():
+        if any(r["settings"] == c.get("settings") for r in runs):
+            continue
+        same = [d for d in cells.values() if d.get("settings") == c.get("settings")]
+        runs.append({
+            "settings": c.get("settings"),
+            "command": "(stopped before writing results.json; its cells are in " + folder.name + "/cells)",
+            "date_utc": max(str(d.get("date_utc", "not recorded")) for d in same),
+            "machine": c.get("machine", "not recorded"),
+            "versions": c.get("versions", {"jax": "not recorded", "mujoco": "not recorded"}),
+            "wall_s": _cells_wall(same),
+            "cells_wall_s": _cells_wall(same),
+        })  # fmt: skip
+    return {"runs": runs, "cells": cells}
+
+
 def _merge(folder: pathlib.Path, cells: dict[str, Any], also: dict[str, Any]) -> list[dict[str, Any]]:
     """Add the cells of an earlier run's ``results.json`` in ``folder`` that this run lacks
     to ``cells`` (each keeps its own settings, shown in the table), and those it has to
@@ -383,7 +420,7 @@ def _merge(folder: pathlib.Path, cells: dict[str, Any], also: dict[str, Any]) ->
 
     path = folder / "results.json"
     try:
-        other = json.loads(path.read_text())
+        other = json.loads(path.read_text()) if path.exists() else _stopped_run(folder)
         runs, theirs = other.get("runs") or [{k: v for k, v in other.items() if k != "cells"}], other["cells"]
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
         raise ObjimpError(f"--merge {folder}: no readable results.json ({type(e).__name__}: {e})") from None
