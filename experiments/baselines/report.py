@@ -223,8 +223,9 @@ Monte Carlo pass rate is over sampled worlds (bar mass and inertia x U(0.7, 1.5)
 controller's object model x N(1, 0.1), wrist force noise and bias, encoder noise; the same
 worlds for every controller), a diverged world counting as a failure. Bounds: position
 error < 1 mm per axis, internal force < 1 N and moment < 1 N·m per axis (fig4, fig4-rot);
-contact force 10 ± 0.5 N and internal force < 1 N from 1 s after contact (fig5)
-{"(quick: fig5's 2 s hold bound is not applied; its horizon is 2.2 s)" if quick else ""}.
+contact force 10 ± 0.5 N and internal force < 1 N from 1 s after contact, held 2 s (fig5){
+        " (quick: fig5's 2 s hold bound is not applied; its horizon is 2.2 s)" if quick else ""
+    }.
 
 {table(doc)}
 

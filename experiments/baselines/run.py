@@ -315,7 +315,7 @@ def run(args) -> dict[str, Any]:
     with batched.precision(precision) as dtype:
         versions = batched.versions()
         # each cell says where it ran, so the cells of a run stopped early still do
-        where = {"machine": _machine(args.device, versions), "versions": versions}
+        where = {"machine": _machine(args.device, versions), "versions": versions, "command": _command(args)}
         pending = []  # (experiment, speed, scaled experiment, Monte Carlo worlds, controllers to run)
         for e, s, mc in cells_to_run(args):
             todo = []
@@ -355,7 +355,6 @@ def run(args) -> dict[str, Any]:
             cells.setdefault(path.stem, d)
     head = {
         "settings": settings,
-        "command": "python -m experiments.baselines.run " + " ".join(args.argv),
         "date_utc": _now(),
         **where,
         "wall_s": time.perf_counter() - t_all,
@@ -374,6 +373,10 @@ def run(args) -> dict[str, Any]:
         for f in ("RESULTS.md", "baselines.png"):
             shutil.copyfile(out / f, HERE / f)
     return doc
+
+
+def _command(args) -> str:
+    return "python -m experiments.baselines.run " + " ".join(args.argv)
 
 
 def _now() -> str:
@@ -402,7 +405,7 @@ def _stopped_run(folder: pathlib.Path) -> dict[str, Any]:
         same = [d for d in cells.values() if d.get("settings") == c.get("settings")]
         runs.append({
             "settings": c.get("settings"),
-            "command": "(stopped before writing results.json; its cells are in " + folder.name + "/cells)",
+            "command": c.get("command", "not recorded") + " (stopped before writing results.json)",
             "date_utc": max(str(d.get("date_utc", "not recorded")) for d in same),
             "machine": c.get("machine", "not recorded"),
             "versions": c.get("versions", {"jax": "not recorded", "mujoco": "not recorded"}),
