@@ -343,3 +343,25 @@ def test_the_mass_only_world_inputs_refuse_what_they_would_drop():
     c = config.parse_montecarlo(config.tomllib.loads(MC + "grasp_pos = {low = -0.001, high = 0.001}\n"))
     with pytest.raises(ObjimpError, match="grasp_pos: not supported here"):
         montecarlo.world_inputs(c, None, None, [], [])
+
+
+def test_move_keys_of_the_sliding_and_pushing_experiments_reach_their_tasks():
+    """``[move]`` takes the keys of fig5-slide and tri-frictionless-push too, and the task
+    built from the config carries them; a misspelt one is refused by name."""
+    import jax.numpy as jnp
+
+    from experiments import paper
+    from objimp_jax.plant import load_scene
+
+    text = 'experiment = "fig5-slide"\nchunk = 1\n[move]\nslide_distance = 0.05\nslide_T = 1.0\n[axes]\nkv = [20.0]\n'
+    exp = config.experiment_of(config.parse_sweep(config.tomllib.loads(text)).common)
+    assert exp.move["slide_distance"] == 0.05 and exp.move["slide_T"] == 1.0
+    task = paper.build_task(exp, load_scene(exp.scene), jnp.float64)
+    assert float(task.slide_distance) == 0.05 and float(task.slide_duration) == 1.0
+    text = 'experiment = "tri-frictionless-push"\nchunk = 1\n[move]\npush = 2.0\n[axes]\nkv = [20.0]\n'
+    exp = config.experiment_of(config.parse_sweep(config.tomllib.loads(text)).common)
+    scene = load_scene(exp.scene)
+    np.testing.assert_allclose(np.asarray(paper.build_task(exp, scene, jnp.float64).f_int_d),
+                               paper.push_command(scene, 2.0))  # fmt: skip
+    with pytest.raises(ObjimpError, match="slide_dist"):
+        config.parse_sweep(config.tomllib.loads(text.replace("push = 2.0", "slide_dist = 0.1")))
