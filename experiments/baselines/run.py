@@ -432,8 +432,15 @@ def _merge(folder: pathlib.Path, cells: dict[str, Any], also: dict[str, Any]) ->
     kept = {f"{folder.name}-{k}": c for k, c in known.items() if k in cells}
     cells.update(added)
     also.update(kept)
-    used = {json.dumps(c.get("settings"), sort_keys=True) for c in (*added.values(), *kept.values())}
-    return [r for r in runs if json.dumps(r.get("settings"), sort_keys=True) in used]
+    mine = (*added.values(), *kept.values())
+    used = {json.dumps(c.get("settings"), sort_keys=True) for c in mine}
+    heads = [r for r in runs if json.dumps(r.get("settings"), sort_keys=True) in used]
+    # a run made by several commands (split by --controllers, say) names them all
+    for i, r in enumerate(heads):
+        cmds = sorted({c["command"] for c in mine if c.get("settings") == r.get("settings") and "command" in c})
+        if len(cmds) > 1:
+            heads[i] = {**r, "command": "`, `".join(cmds)}
+    return heads
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
