@@ -39,12 +39,18 @@ HOLD_AFTER_CONTACT = 2.0  # s
 CONTACT_THRESHOLD = 0.2  # N on the scale: first physical contact
 
 
+def _to_com(grasp_pos_w: Array, obj_pos: Array) -> list[Array]:
+    """Per grasp the (6, 6) map of a wrench about its grasp point to the centre of mass,
+    world axes: ``[[I, 0], [(p_i − p_o)^, I]]``."""
+    eye, z = jnp.eye(3, dtype=obj_pos.dtype), jnp.zeros((3, 3), obj_pos.dtype)
+    return [jnp.block([[eye, z], [se3.hat(p - obj_pos), eye]]) for p in grasp_pos_w]
+
+
 def internal_wrenches(grasp_pos_w: Array, grasp_wrench_w: Array, obj_pos: Array) -> Array:
     """(k, 6) internal part of the hands' wrenches at one instant, world axes, about each
     grasp point."""
     k = grasp_pos_w.shape[0]
-    eye, z = jnp.eye(3, dtype=obj_pos.dtype), jnp.zeros((3, 3), obj_pos.dtype)
-    W = jnp.concatenate([jnp.block([[eye, z], [se3.hat(grasp_pos_w[i] - obj_pos), eye]]) for i in range(k)], axis=1)
+    W = jnp.concatenate(_to_com(grasp_pos_w, obj_pos), axis=1)
     f = grasp_wrench_w.reshape(-1)
     f_int = f - jnp.linalg.pinv(W) @ (W @ f)
     return f_int.reshape(k, 6)
@@ -62,11 +68,9 @@ def internal_wrenches_transmitted(
       S: (6k, d) the grasp set's selection matrix (eq. 1).
     """
     k, dtype = grasp_pos_w.shape[0], obj_pos.dtype
-    eye, z = jnp.eye(3, dtype=dtype), jnp.zeros((3, 3), dtype)
+    z = jnp.zeros((3, 3), dtype)
     T = [jnp.block([[R, z], [z, R]]) for R in R_world_grasp]  # grasp axes -> world axes
-    W = jnp.concatenate(
-        [jnp.block([[eye, z], [se3.hat(grasp_pos_w[i] - obj_pos), eye]]) @ T[i] for i in range(k)], axis=1
-    )
+    W = jnp.concatenate([A @ Ti for A, Ti in zip(_to_com(grasp_pos_w, obj_pos), T, strict=True)], axis=1)
     S = jnp.asarray(S, dtype)
     W_S = W @ S  # (6, d)
     f = S.T @ jnp.concatenate([T[i].T @ grasp_wrench_w[i] for i in range(k)])  # transmitted components

@@ -216,7 +216,7 @@ def _gpu_program(pairs: list[tuple[str, int, Any, str]], n_mc: int, dtype) -> _P
         parts.append(_inputs(runner, CONTROLLERS[n][1], n_mc))
         tasks.append(jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n_mc + 1, *jnp.shape(x))), runner.task))
         order.append((e, s, n))
-    if len({CONTROLLERS[n][1].get("variant", "object_impedance") for *_, n in pairs}) > 1:
+    if len(_groups([n for *_, n in pairs])) > 1:
         # one compiled rollout for every variant: each world's module picked by its index
         from objimp_jax.params import per_world_variant
 
