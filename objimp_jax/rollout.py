@@ -374,6 +374,31 @@ def step(mx: Any, mx_quiet: Any, d: Any, with_sensors: Array, integrate: Array |
     return jax.lax.cond(integrate, lambda d: advance(mx, d), lambda d: d, d)
 
 
+def _seeded(carry: Any, inputs: Any) -> Any:
+    """``carry`` made to depend on every float input, by adding a zero that reads one
+    element of each (``where(False, x, 0)``: zero whatever ``x`` holds, inf and NaN too).
+    Under ``vmap`` and ``jvp`` the scan's carry is then batched and carries a tangent from
+    the start, and the scan's batching and differentiation rules, which re-transform its
+    body until the carry's pattern stops changing, find it in one pass (with the inner
+    physics scan's passes nested in each outer one, the passes multiply)."""
+    parts = []
+    for x in jax.tree_util.tree_leaves(inputs):
+        if hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jnp.inexact) and x.size:
+            parts.append(jnp.where(False, jnp.ravel(x)[0], 0).astype(jnp.float32))
+    if not parts:
+        return carry
+    zero = jnp.sum(jnp.stack(parts))
+
+    def seed(x):
+        if jnp.issubdtype(x.dtype, jnp.inexact):
+            return x + zero.astype(x.dtype)
+        if jnp.issubdtype(x.dtype, jnp.integer):
+            return x + jnp.where(False, zero, 0).astype(x.dtype)
+        return x
+
+    return jax.tree_util.tree_map(seed, carry)
+
+
 def make_mjx_rollout(scene: Scene, timing: Timing, n_windows: int) -> Callable[..., Rollout]:
     """A pure function ``(mx, d0, ctrl, task) -> Rollout`` of one world on MJX.
 
@@ -483,6 +508,9 @@ def make_mjx_rollout(scene: Scene, timing: Timing, n_windows: int) -> Callable[.
             jnp.arange(n + n_windows) < n,
         )
         carry = (d0, cs_init, read(d0, 0)[1], jnp.zeros((), d0.qpos.dtype), jnp.zeros((), bool))
+        # (tracing a jvp of the vmapped rollout, objimp tune's gradient of fig4: 24 s instead
+        # of 31 s on a 2-core CPU, the same numbers)
+        carry = _seeded(carry, (mx, d0, ctrl, task, noise, key, delay, jitter))
         (_, cs, _, _, _), (recs, bad) = jax.lax.scan(window, carry, xs)
         recs = jax.tree_util.tree_map(lambda x: x[n:], recs)
         return Rollout(records=recs, diverged=jnp.any(bad[n:]), near_singular=cs.near_singular, saturated=cs.saturated)

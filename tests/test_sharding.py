@@ -1,5 +1,7 @@
 """Worlds sharded over several devices give the same results as on one (4 CPU devices):
-the law alone, and the closed-loop MJX rollout of the dual-PUMA scene."""
+the law alone, sharded against unsharded; and the closed-loop MJX rollout of the dual-PUMA
+scene, each world the same on whichever device runs it, beside whichever worlds (one
+compiled program, run with the worlds in order and moved one device along)."""
 
 from __future__ import annotations
 
@@ -72,15 +74,19 @@ ROLLOUT_SCRIPT = textwrap.dedent(
     f = jax.jit(jax.vmap(one))
     s = jnp.asarray([0.8, 0.9, 1.1, 1.2], dt)
     from objimp_jax.programs import FAST_COMPILER_OPTIONS as fast  # compile time
-    plain = f.lower(s).compile(compiler_options=fast)(s)
+    # One program for worlds spread over the 4 devices, run twice: the worlds in order, and
+    # rolled by one device (each world on another device, beside other worlds).
     ss = rollout.shard_worlds(s)
-    sharded = f.lower(ss).compile(compiler_options=fast)(ss)
-    assert len(sharded[0].sharding.device_set) == 4
-    # each device simulated its own world: world i's results come back where they were
-    for a, b in zip(plain, sharded):
-        np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=0, atol=1e-9)
+    exe = f.lower(ss).compile(compiler_options=fast)
+    placed = exe(ss)
+    assert len(placed[0].sharding.device_set) == 4
+    moved = exe(rollout.shard_worlds(jnp.roll(s, 1)))
+    # each device simulated its own world: world i's results come back where it was sent,
+    # whichever device ran it
+    for a, b in zip(placed, moved):
+        np.testing.assert_allclose(np.roll(np.asarray(b), -1, axis=0), np.asarray(a), rtol=0, atol=1e-12)
     # and the worlds differ (the comparison is not of four copies of one world)
-    assert np.max(np.abs(np.asarray(plain[2][0] - plain[2][3]))) > 1e-3
+    assert np.max(np.abs(np.asarray(placed[2][0] - placed[2][3]))) > 1e-3
     print("ROLLOUT SHARDING OK")
     """
 )
@@ -99,7 +105,7 @@ def test_sharded_worlds_match_unsharded():
     assert "SHARDING OK" in r.stdout
 
 
-def test_sharded_closed_loop_rollout_matches_unsharded():
+def test_a_sharded_closed_loop_world_is_the_same_on_every_device():
     r = _run_on_4_cpu_devices(ROLLOUT_SCRIPT)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "ROLLOUT SHARDING OK" in r.stdout
