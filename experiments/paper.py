@@ -86,7 +86,8 @@ computed by MJX from their MJCF. Sized to the arm, bounds stated here and held b
   press loads each with (0.4 g + 5) / 2 = 4.5 N (0.45 kg), leaving a third of the rating
   for the internal force and the accelerations (10 N would take 7 N, 0.71 kg, at the
   rating). Bounds: the scale within 5 ± 0.25 N from 1 s after the first contact (fig5's
-  ±5 % of the command), internal force within ±1 N over the same window, and at least
+  ±5 % of the command), internal force within ±1 N over the whole run, the impact on the
+  scale included (as fig5's, :func:`objimp_jax.metrics.contact_metrics`), and at least
   2 s of pressing after the first contact (fig5's).
 
 The squeeze on ALOHA lies along world X, the line joining the grasps (the PUMA scenes'
