@@ -383,17 +383,15 @@ def _seeded(carry: Any, inputs: Any) -> Any:
     physics scan's passes nested in each outer one, the passes multiply)."""
     parts = []
     for x in jax.tree_util.tree_leaves(inputs):
-        if hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jnp.inexact) and x.size:
+        if hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jnp.floating) and x.size:
             parts.append(jnp.where(False, jnp.ravel(x)[0], 0).astype(jnp.float32))
     if not parts:
         return carry
     zero = jnp.sum(jnp.stack(parts))
 
     def seed(x):
-        if jnp.issubdtype(x.dtype, jnp.inexact):
+        if jnp.issubdtype(x.dtype, jnp.floating) or jnp.issubdtype(x.dtype, jnp.integer):
             return x + zero.astype(x.dtype)
-        if jnp.issubdtype(x.dtype, jnp.integer):
-            return x + jnp.where(False, zero, 0).astype(x.dtype)
         return x
 
     return jax.tree_util.tree_map(seed, carry)
@@ -596,12 +594,9 @@ def _c_record(layout: _Layout, task: Any, cs: ControllerState, s: Sensed, site_x
 
 _c_noise = jax.jit(add_noise)
 # The controller's steps, (object_tick, arm_tick, prime): with XLA's options for DH arm
-# models, and with those an MJCF arm model needs (arm_mjcf.COMPILER_OPTIONS).
+# models, and with those an MJCF arm model needs (arm_mjcf.jit).
 _STEP_FNS = (object_tick, arm_tick, prime)
-_C_STEPS = {
-    mjcf: tuple(jax.jit(f, compiler_options=arm_mjcf.COMPILER_OPTIONS if mjcf else None) for f in _STEP_FNS)
-    for mjcf in (False, True)
-}
+_C_STEPS = {False: tuple(jax.jit(f) for f in _STEP_FNS), True: tuple(arm_mjcf.jit(f) for f in _STEP_FNS)}
 
 
 def run_c(
