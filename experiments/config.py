@@ -342,6 +342,20 @@ def experiment_of(c: Common, overrides: dict[str, Any] | None = None):
     return paper.force_judged(dataclasses.replace(exp, **changes))
 
 
+def solver_caveat(c: Common) -> str | None:
+    """One line for a config whose solver setting is not its experiment's own (the solver
+    check's choice, :data:`objimp_jax.experiments.paper.SOLVER_SETTINGS`), else ``None``:
+    the results then hold for the config's plant, which the check did not find to agree
+    with MJX's default solver on that experiment."""
+    from objimp_jax.experiments import paper
+
+    own = paper.get(c.experiment).solver
+    if c.solver is None or c.solver == own:
+        return None
+    return (f"note: solver {c.solver!r} is not {c.experiment}'s own ({own!r}, the solver check's choice); "
+            f"the results hold for {c.solver!r}")  # fmt: skip
+
+
 def static_signature(config: dict[str, Any]) -> tuple[tuple[str, Any], ...]:
     """What of one configuration its batched rollout cannot vary per world: the static
     axes and ``variant`` (which may change the gains' structure)."""

@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from objimp_jax import metrics, outputs, perturb, programs
+from objimp_jax import metrics, outputs, perturb, programs, progress
 from objimp_jax.errors import ObjimpError
 from objimp_jax.experiments import batched, feasibility
 from objimp_jax.experiments.config import (
@@ -45,6 +45,7 @@ from objimp_jax.experiments.config import (
     MonteCarloConfig,
     experiment_of,
     fingerprint,
+    solver_caveat,
     timing_of,
 )
 from objimp_jax.experiments.sweep import headline
@@ -156,6 +157,8 @@ def _run(cfg: MonteCarloConfig, out: pathlib.Path, force: bool, dtype: Any) -> d
     chunk = batched.chunk_size(cfg.common.chunk, cfg.n_worlds, runner.world_bytes)
     # after every refusal: a refused run leaves DIR as it was
     batched.prepare_dir(out, cfg.raw, fp, force, job="montecarlo")
+    if note := solver_caveat(cfg.common):
+        progress.write(f"montecarlo: {note}")
     res, timing = batched.run_chunks(out, cfg.n_worlds, chunk, run_chunk, "montecarlo")
     cols = batched.flat_columns(res)
     feas = feasibility.infeasible_worlds(exp.kind, runner.scene, draws, exp.bounds)

@@ -95,8 +95,11 @@ is world Y): ``int_force_grasp_line_max_N`` reads it there, ``int_force_y_max_N`
 (:mod:`objimp_jax.metrics`). The gains start from the paper's (``PAPER_EXP1_GAINS``,
 ``PAPER_EXP2_GAINS``), with which both pass their bounds on MJX (float64, nominal world);
 ``experiments/configs/tune_aloha_*.toml`` tune them (``objimp reproduce aloha-descent
---gains out/tune/tuned_gains.toml``); aloha-descent's tuned gains ship (:data:`TUNED_GAINS`,
-``--gains tuned``). As in the paper's experiments the arms'
+--gains out/tune/tuned_gains.toml``); both experiments' tuned gains ship (:data:`TUNED_GAINS`,
+``--gains tuned``). aloha-press runs on MJX's default solver (the solver check's choice):
+one Newton step agrees on the nominal world, but is another plant at the impact on the
+scale once the world is perturbed (BENCHMARKS.md, "Solver settings"). As in the paper's
+experiments the arms'
 Coulomb friction is off (``coulomb_scale = 0``; ``--coulomb 1`` keeps the identified
 friction of the shoulder and elbow).
 """
@@ -298,7 +301,7 @@ def get(name: str) -> Experiment:
 # Gains tuned by ``objimp tune`` and shipped beside the configs (``objimp reproduce NAME
 # --gains tuned``; experiments/configs/README.md says how each was tuned and what it passes).
 TUNED = "tuned"
-TUNED_GAINS: dict[str, str] = {"aloha-descent": "tuned_aloha_descent.toml"}
+TUNED_GAINS: dict[str, str] = {"aloha-descent": "tuned_aloha_descent.toml", "aloha-press": "tuned_aloha_press.toml"}
 
 
 def tuned_gains_file(name: str) -> pathlib.Path:

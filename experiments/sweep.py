@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from objimp_jax import outputs
+from objimp_jax import outputs, progress
 from objimp_jax.experiments import batched
 from objimp_jax.experiments.config import (
     GAIN_KEYS,
@@ -30,6 +30,7 @@ from objimp_jax.experiments.config import (
     SweepConfig,
     experiment_of,
     fingerprint,
+    solver_caveat,
     static_signature,
     timing_of,
 )
@@ -89,6 +90,8 @@ def _run(cfg: SweepConfig, out: pathlib.Path, force: bool, dtype: Any) -> dict[s
     chunk = batched.chunk_size(cfg.common.chunk, max(len(m) for m in groups(configs).values()), per_world)
     chunks = group_chunks(configs, chunk)
     batched.prepare_dir(out, cfg.raw, fp, force, job="sweep")  # after every refusal: a refused run leaves DIR as it was
+    if note := solver_caveat(cfg.common):
+        progress.write(f"sweep: {note}")
     res, timing = batched.run_chunks(out, len(configs), chunk, run_chunk, "sweep", chunks=chunks)
     cols = batched.flat_columns(res)
     batched.write_results(out, configs, cols, next(iter(runners.values())).scene.grasps)

@@ -25,6 +25,7 @@ symmetric Coulomb ``dof_frictionloss``).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -43,6 +44,7 @@ __all__ = [
     "TOOL_SITE",
     "MjcfArm",
     "arm_alone",
+    "backend_options",
     "bias",
     "body_jacobian",
     "chain_joints",
@@ -70,7 +72,8 @@ TOOL_SITE = "tool"  # the tool (wrist sensor) site of a model made by arm_alone
 #   0.2 ms (a whole scene's kinematics does not slow down); level 3 is XLA's default;
 # * with XLA's newer CPU fusion emitters (its default) ``dynamics_terms`` of one arm takes
 #   7.4 ms against 0.55 ms with the older ones (the PUMA's DH model: 0.17 ms either way).
-# GPU compiles ignore the CPU option.
+# The CPU's option goes to CPU compiles only: a GPU's compiler refuses an option it does not
+# know ("No such compile option"), so :func:`backend_options` leaves it out there.
 COMPILER_OPTIONS = {"xla_backend_optimization_level": 3, "xla_cpu_use_fusion_emitters": False}
 
 
@@ -119,16 +122,46 @@ def holds_mjcf_arm(tree: Any) -> bool:
     return any(isinstance(x, MjcfArm) for x in leaves)
 
 
+def backend_options() -> dict[str, Any]:
+    """:data:`COMPILER_OPTIONS` for the backend JAX compiles for (its default one): all of
+    them on a CPU, elsewhere those that are not the CPU's own (``xla_cpu_*``)."""
+    cpu = jax.default_backend() == "cpu"
+    return {k: v for k, v in COMPILER_OPTIONS.items() if cpu or not k.startswith("xla_cpu_")}
+
+
+class _BackendJit:
+    """``jax.jit`` of ``fun`` made at first use, once the backend is known (a module may
+    wrap its functions at import): calls and attributes (``lower``, ...) go to it."""
+
+    def __init__(self, fun: Any, options: dict[str, Any], kwargs: dict[str, Any]) -> None:
+        functools.update_wrapper(self, fun)
+        self._fun, self._options, self._kwargs, self._jitted = fun, options, kwargs, None
+
+    def _get(self) -> Any:
+        if self._jitted is None:
+            opts = {**backend_options(), **self._options}
+            self._jitted = jax.jit(self._fun, compiler_options=opts, **self._kwargs)
+        return self._jitted
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        return self._get()(*args, **kwargs)
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("__") or name in ("_fun", "_options", "_kwargs", "_jitted"):
+            raise AttributeError(name)
+        return getattr(self._get(), name)
+
+
 def jit(fun: Any, **kwargs: Any) -> Any:
-    """``jax.jit`` of a function of MJCF arm models, with :data:`COMPILER_OPTIONS` (what
-    the package's own programs get from :func:`compiler_options`)."""
-    return jax.jit(fun, compiler_options={**COMPILER_OPTIONS, **kwargs.pop("compiler_options", {})}, **kwargs)
+    """``jax.jit`` of a function of MJCF arm models, with :func:`backend_options` (what the
+    package's own programs get from :func:`compiler_options`), made at the first call."""
+    return _BackendJit(fun, kwargs.pop("compiler_options", {}), kwargs)
 
 
 def compiler_options(tree: Any, options: dict[str, Any] | None = None) -> dict[str, Any] | None:
     """XLA compiler options of a program of the arguments ``tree``: ``options``, with
-    :data:`COMPILER_OPTIONS` where ``tree`` holds an MJCF arm model."""
-    return {**(options or {}), **COMPILER_OPTIONS} if holds_mjcf_arm(tree) else options
+    :func:`backend_options` where ``tree`` holds an MJCF arm model."""
+    return {**(options or {}), **backend_options()} if holds_mjcf_arm(tree) else options
 
 
 # ----------------------------------------------------------------------------------------

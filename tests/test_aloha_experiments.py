@@ -118,14 +118,19 @@ def test_a_short_press_detects_the_scale_and_presses():
 # ------------------------------------------------------------------ the shipped tuned gains
 
 
-def test_the_tuned_gains_ship_for_aloha_descent_and_only_there(tmp_path, capsys):
+def test_the_tuned_gains_ship_for_the_aloha_experiments_and_only_there(tmp_path, capsys):
     """``--gains tuned`` reads the experiment's shipped file; an experiment without one is
     refused in one line before anything runs, with nothing written."""
     from objimp_jax import cli
 
+    assert sorted(paper.TUNED_GAINS) == ["aloha-descent", "aloha-press"]
     g = config.load_gains_file(paper.tuned_gains_file("aloha-descent"))
     gains = paper.make_gains(paper.get("aloha-descent"), load_scene("aloha_bar"), **g)
     assert float(gains.kp[0]) == pytest.approx(9464.78, rel=1e-6) and float(gains.kv[0]) > 100.0
+    press = paper.get("aloha-press")
+    g = paper.make_gains(press, load_scene("aloha_scale"), **config.load_gains_file(paper.tuned_gains_file(press.name)))
+    paper_g = paper.make_gains(press, load_scene("aloha_scale"))
+    assert not np.allclose(np.asarray(g.kv), np.asarray(paper_g.kv))  # tuned, not the paper's
     out = tmp_path / "out"
     assert cli.main(["reproduce", "fig4", "--gains", "tuned", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
@@ -143,3 +148,21 @@ def test_the_tuned_gains_hold_the_short_descent_tighter():
     m, m0 = tuned["metrics"], shared.run("aloha-descent", "c")["metrics"]
     assert bool(m["pass"]) and not bool(tuned["rollout"].diverged)
     assert float(np.max(m["pos_err_max_m"])) < 0.25 * float(np.max(m0["pos_err_max_m"]))
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("aloha_scale")
+def test_the_tuned_gains_press_the_short_press():
+    """The short press on the C engine with the shipped tuned aloha-press gains: the contact
+    is detected, the pressed force settles on 5 N and the internal force stays small over
+    the whole run, the impact included (measured: within 0.008 N of 5 N, 0.263 N of peak
+    internal force; the paper's gains 0.003 N and 0.261 N). The run is too short for the
+    hold bound (2 s after contact)."""
+    exp = shared.experiment("aloha-press")
+    tuned = api.run(exp, gains=config.load_gains_file(paper.tuned_gains_file("aloha-press")), engine="c")
+    out, m = tuned["rollout"], tuned["metrics"]
+    assert not bool(out.diverged) and bool(np.asarray(out.records.in_contact)[-1])
+    assert bool(m["pass_contact_force"]) and bool(m["pass_int_force"])
+    last = np.asarray(out.records.t) > 0.8
+    np.testing.assert_allclose(np.asarray(out.records.env_wrench_w)[last, 2], 5.0, atol=0.05)
+    assert float(np.max(m["int_force_max_N"])) < 0.4

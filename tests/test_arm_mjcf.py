@@ -350,3 +350,16 @@ def test_a_closed_loop_descent_gives_the_same_metrics_with_either_model():
             assert np.linalg.norm(value - ref) <= tol * max(np.linalg.norm(ref), 1e-12), (other, key, value, ref)
         gap = np.abs(np.asarray(out.records.obj_pos) - np.asarray(out_o.records.obj_pos)).max()
         assert gap < (1e-12 if other == "dh_lumped" else 1e-9), (other, gap)
+
+
+def test_the_cpus_compiler_option_goes_to_cpu_compiles_only(monkeypatch, small):
+    """A GPU's compiler refuses an option it does not know ("No such compile option:
+    'xla_cpu_use_fusion_emitters'"): on any backend but the CPU the MJCF arm programs get
+    the backend-neutral options only, on the CPU all of them."""
+    assert arm_mjcf.backend_options() == arm_mjcf.COMPILER_OPTIONS  # this suite runs on the CPU
+    tree = {"arm": small[2]}
+    assert arm_mjcf.compiler_options(tree, {"a": 1}) == {"a": 1, **arm_mjcf.COMPILER_OPTIONS}
+    assert arm_mjcf.compiler_options({"x": 1.0}, None) is None
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    gpu = arm_mjcf.backend_options()
+    assert gpu == {"xla_backend_optimization_level": 3} and arm_mjcf.compiler_options(tree, None) == gpu

@@ -447,3 +447,20 @@ def test_world_draws_and_sensor_noise_do_not_depend_on_the_precision():
             np.testing.assert_array_equal(a[k], b[k], err_msg=k)
     np.testing.assert_array_equal(draws["float32"][4], draws["float64"][4])
     np.testing.assert_allclose(noisy["float32"], noisy["float64"], rtol=1e-7)  # float32 normals in both
+
+
+def test_a_solver_other_than_the_experiments_own_is_named():
+    """A config's plant with a solver setting that the solver check did not choose for its
+    experiment gets a note that every job prints (aloha-press's own is MJX's default: one
+    Newton step there is not the same plant at the impact on the scale); the experiment's
+    own setting, or none, gets no note."""
+
+    def caveat(experiment: str, solver: str | None) -> str | None:
+        top = f'experiment = "{experiment}"' + ("" if solver is None else f'\nsolver = "{solver}"')
+        text = MC.replace('experiment = "fig4"', top)
+        return config.solver_caveat(config.parse_montecarlo(config.tomllib.loads(text)).common)
+
+    note = caveat("aloha-press", "newton1")
+    assert note.count("\n") == 0 and "'newton1' is not aloha-press's own ('default'" in note
+    assert caveat("aloha-press", "default") is None and caveat("aloha-press", None) is None
+    assert caveat("fig4", "newton1") is None and "fig4's own ('newton1'" in caveat("fig4", "default")

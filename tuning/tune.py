@@ -136,6 +136,8 @@ def _run(cfg: TuneConfig, dtype: Any, log: Any) -> tuple[dict[str, Any], dict[st
     log(f"{exp.name}, {problem.n_windows} arm ticks, {cfg.n_train} training and {cfg.n_heldout} held-out worlds "
         f"({int(inf_train.sum())} and {int(inf_held.sum())} of them no controller can pass), tuning "
         f"{', '.join(space.labels())} ({cfg.mc.common.precision})")  # fmt: skip
+    if note := exp_config.solver_caveat(cfg.mc.common):
+        log(note)
 
     lows, highs = _box(cfg, space, theta0)
     n_cand = {"grid": cfg.points**space.size, "random": cfg.samples, "cmaes": cfg.generations * cfg.popsize}
