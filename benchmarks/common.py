@@ -143,20 +143,9 @@ def device_name(dev: Any) -> str:
 
 def versions() -> dict[str, str]:
     """Versions of Python and of the packages a result depends on."""
-    from importlib import metadata
+    from objimp_jax import backends
 
-    out = {"python": platform.python_version()}
-    for pkg in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy", "objimp-jax"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            out[pkg] = "not installed"
-    for plugin in ("jax-cuda13-plugin", "jax-cuda12-plugin"):
-        try:
-            out[plugin] = metadata.version(plugin)
-        except metadata.PackageNotFoundError:
-            pass
-    return out
+    return backends.versions()
 
 
 def log(msg: str) -> None:

@@ -21,7 +21,6 @@ import json
 import os
 import pathlib
 import shutil
-import sys
 import time
 import zipfile
 from collections.abc import Callable
@@ -514,19 +513,10 @@ def write_results(
 
 
 def versions() -> dict[str, str]:
-    import mujoco
+    """The versions a job ran with (:func:`objimp_jax.backends.versions`) and its devices."""
+    from objimp_jax import backends
 
-    import objimp_jax
-
-    return {
-        "objimp_jax": getattr(objimp_jax, "__version__", "0.1.0"),
-        "jax": jax.__version__,
-        "mujoco": mujoco.__version__,
-        "numpy": np.__version__,
-        "python": sys.version.split()[0],
-        "device": str(jax.devices()[0]),
-        "n_devices": str(len(jax.local_devices())),
-    }
+    return {**backends.versions(), "device": str(jax.devices()[0]), "n_devices": str(len(jax.local_devices()))}
 
 
 def jsonable(x: Any) -> Any:

@@ -76,3 +76,23 @@ def describe() -> str:
         f"float64 {'on' if jax.config.jax_enable_x64 else 'off'}; MJX {mjx_version} with its {impl} "
         f"implementation{missing}; MuJoCo {mujoco.__version__}"
     )
+
+
+def versions() -> dict[str, str]:
+    """Python's version and those of the packages a result depends on (the CUDA plugin's
+    where one is installed): what every committed result records."""
+    import importlib.metadata
+    import platform
+
+    out = {"python": platform.python_version()}
+    for pkg in ("jax", "jaxlib", "mujoco", "mujoco-core", "mujoco-mjx", "numpy", "objimp-jax"):
+        try:
+            out[pkg] = importlib.metadata.version(pkg)
+        except importlib.metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    for plugin in ("jax-cuda13-plugin", "jax-cuda12-plugin"):
+        try:
+            out[plugin] = importlib.metadata.version(plugin)
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return out

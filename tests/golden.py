@@ -7,20 +7,27 @@ are the paper's law's baselines (``Gains.variant``) on the short fig4. Its key m
 (:func:`key_metrics`: the paper's bounds, the pass flags, where the object ended) are
 compared with the committed values by ``tests/test_golden.py``.
 
-Tolerances. The runs are deterministic: run again in one process they repeat bit for bit
-(measured, and written as ``repeat`` spread). What changes them is how XLA compiles the
-same program; the tests compile with cheap settings (``tests/conftest.py``), users with
-XLA's defaults. The spread of a metric is the largest difference between those two and
-between repeats; its tolerance is ``SPREAD_FACTOR`` times that, and never below
-``FLOOR_REL`` of the value (plus ``FLOOR_ABS``), so that a metric the compile settings do
-not move still allows for another machine's rounding.
+Tolerances, per component of every metric. The runs are deterministic: run again in one
+process they repeat bit for bit (measured, and written as ``repeat`` spread). What changes
+them is rounding: how XLA compiles the same program (the tests compile with cheap settings,
+``tests/conftest.py``, users with XLA's defaults), the MuJoCo release (every release that
+the lock and ``pyproject.toml``'s ranges admit, measured with ``--python``), and the CPU.
+The spread of a component is the largest difference between those runs; its tolerance is
+``SPREAD_FACTOR`` times that, and never below ``FLOOR_REL`` of the metric's largest
+component (plus ``FLOOR_ABS``), so that a component at rounding level still allows for
+another machine's rounding of the whole vector. A component whose spread exceeds
+``UNSTABLE_REL`` of its value is listed as ``unstable``: rounding decides it, so it is no
+golden value (tests/README.md says what the tests hold such a value to).
 
-Regenerate (about 5 minutes on a 2-core CPU, twice: once per XLA setting)::
+Regenerate (about 5 minutes on a 2-core CPU per XLA setting and interpreter)::
 
-    python tests/golden.py                       # every case
-    python tests/golden.py --only tri-frictionless-push   # one experiment's cases, the rest kept
+    python tests/golden.py                                   # every case
+    python tests/golden.py --only tri-frictionless-push      # one experiment's cases, the rest kept
+    python tests/golden.py --python OTHER_VENV/bin/python    # spreads across another MuJoCo release too
 
-``--only`` takes experiment names (every engine of each) or ``name/engine`` cases.
+``--only`` takes experiment names (every engine of each) or ``name/engine`` cases;
+``--python`` takes interpreters of other environments with the project installed (each
+measured with the tests' compile settings; their versions are written beside the values).
 """
 
 from __future__ import annotations
@@ -41,6 +48,7 @@ GOLDEN = HERE / "golden.json"
 SPREAD_FACTOR = 4.0
 FLOOR_REL = 1e-9
 FLOOR_ABS = 1e-15
+UNSTABLE_REL = 0.25
 XLA = ("fast", "default")  # OBJIMP_TEST_XLA: the tests' compile settings, XLA's defaults
 
 # (experiment, engine): every shipped experiment; MJX where a test needs the program anyway
@@ -110,86 +118,168 @@ def measure(cases: list[tuple[str, str]]) -> dict[str, dict[str, Any]]:
 
 
 def difference(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
-    """Per metric, the largest absolute difference (numbers) or whether they differ (flags)."""
+    """Per metric, the absolute difference of each component (a float, or a list for a
+    vector; 0 where either is not finite) or, for a flag, whether they differ."""
     out = {}
     for k, v in a.items():
         if isinstance(v, bool):
             out[k] = v != b[k]
-        else:
-            out[k] = float(np.max(np.abs(np.subtract(v, b[k])))) if np.all(np.isfinite(v)) else 0.0
+            continue
+        d = np.abs(np.subtract(v, b[k]))
+        d = np.where(np.isfinite(d), d, 0.0)
+        out[k] = float(d) if d.ndim == 0 else [float(x) for x in d]
     return out
 
 
-def tolerance(value: Any, spread: float) -> float:
-    scale = float(np.max(np.abs(value))) if np.all(np.isfinite(value)) else 0.0
-    return max(SPREAD_FACTOR * spread, FLOOR_REL * scale + FLOOR_ABS)
+def largest(*spreads: Any) -> Any:
+    """The componentwise largest of several spreads of one metric (``None`` entries skipped)."""
+    got = [np.asarray(s, float) for s in spreads if s is not None]
+    m = np.max(got, axis=0) if got else np.asarray(0.0)
+    return float(m) if m.ndim == 0 else [float(x) for x in m]
 
 
-def _measure_in_subprocess(cases: list[tuple[str, str]], xla: str) -> dict[str, Any]:
+def tolerance(value: Any, spread: Any) -> Any:
+    """Per component: ``SPREAD_FACTOR`` times its spread, at least ``FLOOR_REL`` of the
+    metric's largest component plus ``FLOOR_ABS`` (a float, or a list for a vector)."""
+    v = np.asarray(value, float)
+    scale = float(np.max(np.abs(v))) if np.all(np.isfinite(v)) else 0.0
+    t = np.maximum(SPREAD_FACTOR * np.asarray(spread, float), FLOOR_REL * scale + FLOOR_ABS)
+    return float(t) if t.ndim == 0 else [float(x) for x in t]
+
+
+def unstable(value: Any, spread: Any) -> list[int]:
+    """Indices of the components (``[0]`` for a scalar) whose spread exceeds
+    ``UNSTABLE_REL`` of their value and the floor: values rounding decides."""
+    v = np.atleast_1d(np.asarray(value, float))
+    sp = np.atleast_1d(np.asarray(spread, float))
+    floor = np.asarray(tolerance(value, 0.0))
+    return [int(i) for i in np.nonzero((sp > UNSTABLE_REL * np.abs(v)) & (SPREAD_FACTOR * sp > floor))[0]]
+
+
+def versions() -> dict[str, str]:
+    """The versions and the CPU this process measures with."""
+    import platform
+    from importlib import metadata
+
+    out = {p: metadata.version(p) for p in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy")}
+    out["python"] = platform.python_version()
+    cpu = next((x.split(":", 1)[1].strip() for x in _cpuinfo() if x.startswith("model name")), platform.machine())
+    out["cpu"] = cpu
+    return out
+
+
+def _cpuinfo() -> list[str]:
+    try:
+        return pathlib.Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return []
+
+
+def _measure_in_subprocess(cases: list[tuple[str, str]], xla: str, python: str = sys.executable) -> dict[str, Any]:
     env = {**os.environ, "OBJIMP_TEST_XLA": xla}
     env.pop("OBJIMP_CACHE_DIR", None)
     code = (
         "import json, sys; sys.path.insert(0, sys.argv[1]); import conftest, golden; "
         "doc = golden.measure([tuple(c) for c in json.loads(sys.argv[2])]); "
         "conftest.pytest_unconfigure(None); "
-        "print('GOLDEN ' + json.dumps(doc))"
+        "print('GOLDEN ' + json.dumps({'cases': doc, 'versions': golden.versions()}))"
     )
-    r = subprocess.run(
-        [sys.executable, "-c", code, str(HERE), json.dumps(cases)], env=env, capture_output=True, text=True
-    )
+    r = subprocess.run([python, "-c", code, str(HERE), json.dumps(cases)], env=env, capture_output=True, text=True)
     if r.returncode:
         sys.exit(r.stderr[-4000:])
     line = next(x for x in r.stdout.splitlines() if x.startswith("GOLDEN "))
     return json.loads(line.removeprefix("GOLDEN "))
 
 
+def _set_spread(entry: dict[str, Any], k: str, spread: Any) -> None:
+    v = entry["metrics"][k]
+    entry["tolerance"][k] = tolerance(v, spread)
+    if bad := unstable(v, spread):
+        entry["unstable"][k] = bad
+    else:
+        entry["unstable"].pop(k, None)
+
+
+def fold(path: pathlib.Path, measured_on: dict[str, str]) -> int:
+    """Fold the values of another golden file (another machine's, or written before on
+    other versions) into ``golden.json`` as one more run: each component's spread becomes
+    the larger of its own and its difference from that file's, the tolerance and the
+    unstable components follow. Runs nothing."""
+    doc, other = json.loads(GOLDEN.read_text()), json.loads(path.read_text())
+    for cid, entry in doc["cases"].items():
+        if cid not in other.get("cases", {}) or "unstable" not in entry:  # not measured in this format yet
+            continue
+        diff = difference(entry["metrics"], other["cases"][cid]["metrics"])
+        for k, v in entry["metrics"].items():
+            entry["spread"][k].setdefault("runs" if not isinstance(v, bool) else "flips", []).append(diff[k])
+            if isinstance(v, bool):
+                if diff[k]:
+                    entry["unstable"][k] = [0]
+                continue
+            runs = entry["spread"][k]["runs"]
+            _set_spread(entry, k, largest(*runs, entry["spread"][k]["repeat"]))
+        entry["versions"].append(measured_on)
+        print(f"{cid}: unstable {entry['unstable'] or 'none'}")
+    GOLDEN.write_text(json.dumps(doc, indent=1) + "\n")
+    print(f"folded {path} into {GOLDEN.relative_to(HERE.parent)}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description="write tests/golden.json again (see this module's docstring)")
     p.add_argument("--only", nargs="+", default=None, help="experiment names or name/engine cases")
+    p.add_argument("--python", nargs="+", default=[], help="interpreters of other environments (other releases)")
+    p.add_argument("--fold", default=None, metavar="GOLDEN_JSON", help="fold another golden.json in, run nothing")
+    p.add_argument("--fold-versions", default="{}", help="with --fold: JSON of the versions and CPU it was measured on")
     args = p.parse_args(argv)
+    if args.fold:
+        return fold(pathlib.Path(args.fold), json.loads(args.fold_versions))
     cases = list(CASES)
     if args.only:
         cases = [c for c in cases if c[0] in args.only or case_id(*c) in args.only]
         if not cases:
             return f"--only {' '.join(args.only)}: no such case; known: {', '.join(case_id(*c) for c in CASES)}"
-    # One process per scene and XLA setting, run side by side: the tests' settings (what
-    # they see) and XLA's own.
+    # One process per scene and setting, two side by side: the tests' XLA settings (what
+    # they see), XLA's own, and the tests' settings under every other interpreter.
     groups: dict[str, list[tuple[str, str]]] = {}
     for c in cases:
         groups.setdefault(group(c[0]).split("_")[0] if c[0].startswith("tri-") else group(c[0]), []).append(c)
-    with concurrent.futures.ThreadPoolExecutor(4) as pool:
-        jobs = {(xla, g): pool.submit(_measure_in_subprocess, cs, xla) for g, cs in groups.items() for xla in XLA}
+    runs = [("fast", sys.executable), ("default", sys.executable), *(("fast", py) for py in args.python)]
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+        jobs = {(i, g): pool.submit(_measure_in_subprocess, cs, xla, py) for i, (xla, py) in enumerate(runs)
+                for g, cs in groups.items()}  # fmt: skip
         done = {k: f.result() for k, f in jobs.items()}
-    tests = {k: v for (xla, _), r in done.items() if xla == "fast" for k, v in r.items()}
-    default = {k: v for (xla, _), r in done.items() if xla == "default" for k, v in r.items()}
+    measured = [{k: v for (i, _), r in done.items() if i == j for k, v in r["cases"].items()} for j in range(len(runs))]
+    measured_versions = [next(r["versions"] for (i, _), r in done.items() if i == j) for j in range(len(runs))]
     doc = json.loads(GOLDEN.read_text()) if GOLDEN.exists() else {}
-    import jax
-    import mujoco
-
     doc["about"] = (
         "Golden values of tests/test_golden.py (see tests/golden.py for what they are and how the tolerances are "
-        "set); regenerate: python tests/golden.py [--only NAME ...]"
+        "set); regenerate: python tests/golden.py [--only NAME ...] [--python OTHER_VENV/bin/python]"
     )
-    doc["rule"] = {"spread_factor": SPREAD_FACTOR, "floor_rel": FLOOR_REL, "floor_abs": FLOOR_ABS}
-    doc["versions"] = {"jax": jax.__version__, "mujoco": mujoco.__version__}
+    doc["rule"] = {
+        "spread_factor": SPREAD_FACTOR, "floor_rel": FLOOR_REL, "floor_abs": FLOOR_ABS, "unstable_rel": UNSTABLE_REL,
+    }  # fmt: skip
+    doc.pop("versions", None)
     doc.setdefault("cases", {})
+    tests = measured[0]
     for name, engine in cases:
         cid = case_id(name, engine)
-        t, d = tests[cid], default[cid]
-        xla = difference(t["metrics"], d["metrics"])
-        entry = {"metrics": t["metrics"], "spread": {}, "tolerance": {}}
+        t = tests[cid]
+        others = [difference(t["metrics"], m[cid]["metrics"]) for m in measured[1:]]
+        entry = {"metrics": t["metrics"], "spread": {}, "tolerance": {}, "unstable": {}, "versions": measured_versions}
         for k, v in t["metrics"].items():
             if isinstance(v, bool):
-                entry["spread"][k] = {"xla_settings": xla[k], "repeat": None if t["repeat"] is None else t["repeat"][k]}
+                entry["spread"][k] = {"flips": [o[k] for o in others]}
+                if any(o[k] for o in others):
+                    entry["unstable"][k] = [0]
                 continue
-            repeat = max((r[k] for r in (t["repeat"], d["repeat"]) if r is not None), default=None)
-            spread = max(xla[k], repeat or 0.0)
-            entry["spread"][k] = {"xla_settings": xla[k], "repeat": repeat}
-            entry["tolerance"][k] = tolerance(v, spread)
+            repeats = [r[k] for r in (t["repeat"], *(m[cid]["repeat"] for m in measured[1:])) if r is not None]
+            spread = largest(*(o[k] for o in others), *repeats)
+            entry["spread"][k] = {"runs": [o[k] for o in others], "repeat": largest(*repeats) if repeats else None}
+            _set_spread(entry, k, spread)
         doc["cases"][cid] = entry
-        flips = [k for k, v in xla.items() if isinstance(v, bool) and v]
-        print(f"{cid}: largest spread {max(x for x in xla.values() if not isinstance(x, bool)):.3g}"
-              + (f"; flags that differ between XLA settings: {flips}" if flips else ""))  # fmt: skip
+        flips = sorted({k for o in others for k, v in o.items() if isinstance(v, bool) and v})
+        print(f"{cid}: unstable {entry['unstable'] or 'none'}" + (f"; flags that differ: {flips}" if flips else ""))
     doc["cases"] = {case_id(*c): doc["cases"][case_id(*c)] for c in CASES if case_id(*c) in doc["cases"]}
     GOLDEN.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {GOLDEN.relative_to(HERE.parent)} ({len(cases)} cases)")

@@ -14,6 +14,9 @@ import pytest
 pytestmark = pytest.mark.slow
 
 DOC = json.loads(golden.GOLDEN.read_text())
+# Experiments where rounding may decide a value: the press on the scale (tests/README.md,
+# "Golden values").
+UNSTABLE_ALLOWED = {"fig5", "fig5-slide", "aloha-press"}
 
 
 def test_every_shipped_experiment_has_a_golden_case():
@@ -32,11 +35,28 @@ def _param(name: str, engine: str):
 
 @pytest.mark.parametrize(("name", "engine"), [_param(*c) for c in golden.CASES])
 def test_key_metrics_match_their_golden_values(name, engine):
+    """Every component within its own tolerance; a component (or flag) that rounding
+    decides (``unstable``: it moved by more than a quarter of its value between the
+    measured releases and compile settings) is no golden value and is not compared."""
     want = DOC["cases"][golden.case_id(name, engine)]
     got = golden.key_metrics(golden.result_of(name, engine))
     assert set(got) == set(want["metrics"])
+    off = []
     for k, v in want["metrics"].items():
+        skip = set(want.get("unstable", {}).get(k, ()))
         if isinstance(v, bool):
-            assert got[k] == v, k
-        else:
-            np.testing.assert_allclose(got[k], v, rtol=0, atol=want["tolerance"][k], err_msg=k)
+            if not skip and got[k] != v:
+                off.append(f"{k}: {got[k]} (golden {v})")
+            continue
+        g, w, tol = (np.atleast_1d(np.asarray(x, float)) for x in (got[k], v, want["tolerance"][k]))
+        for i in range(w.size):
+            if i not in skip and not abs(g[i] - w[i]) <= tol[i]:
+                off.append(f"{k}[{i}]: {g[i]:.9g} (golden {w[i]:.9g}, tolerance {tol[i]:.3g})")
+    assert not off, "; ".join(off)
+
+
+def test_unstable_components_are_few_and_named():
+    """Only the contact experiments have values rounding decides, and each is listed."""
+    for cid, case in DOC["cases"].items():
+        if case.get("unstable"):
+            assert cid.split("/")[0] in UNSTABLE_ALLOWED, (cid, case["unstable"])
