@@ -18,6 +18,7 @@ import dataclasses
 import functools
 import io
 import json
+import math
 import os
 import pathlib
 import shutil
@@ -108,6 +109,7 @@ class Runner:
         self.mx = solvers.apply_solver(mx, exp.solver)
         self.compile_s = 0.0
         self.programs: dict[str, int] = {}  # compiled programs by where they came from (traced, cache)
+        self.records: list[dict[str, Any]] = []  # each compiled program's source and seconds (Program.record)
 
     def n_windows_for(self, exp: paper.Experiment) -> int:
         scene = plant.load_scene(exp.scene, coulomb_scale=exp.coulomb_scale)
@@ -148,6 +150,20 @@ class Runner:
         :class:`~objimp_jax.perturb.PlantPerturbation` or, for plants that differ only in
         the object's mass, (B,) factors on it; ``delay`` (B,) and ``jitter`` (B, n_windows)
         integers (physics steps) need a runner built with ``latency=True``."""
+        args = self.program_args(ctrls, plants, noise, keys, delay, jitter)
+        leaves, treedef = jax.tree_util.tree_flatten(args)
+        key = treedef, tuple((np.shape(x), str(getattr(x, "dtype", type(x)))) for x in leaves)
+        if key not in self._exe:
+            t0 = time.perf_counter()
+            prog = self.compile(args)
+            self._exe[key] = prog
+            self.programs[prog.source] = self.programs.get(prog.source, 0) + 1
+            self.compile_s += time.perf_counter() - t0
+        out = jax.block_until_ready(self._exe[key](*args))
+        return jax.tree_util.tree_map(np.asarray, out)
+
+    def program_args(self, ctrls, plants, noise, keys, delay=None, jitter=None) -> tuple:
+        """The compiled rollout's arguments for one chunk (see :meth:`__call__`)."""
         if not isinstance(plants, perturb.PlantPerturbation):
             plants = self.nominal_plants(plants)
         plants = jax.tree_util.tree_map(lambda x: jnp.asarray(x, self.dtype), plants)
@@ -161,22 +177,19 @@ class Runner:
         if n_dev > 1 and b % n_dev == 0:
             per_world = rollout.shard_worlds(per_world)
         ctrls, plants, noise, keys, delay, jitter = per_world
-        args = (self.mx, self.d0, ctrls, self.task, plants, noise, keys, delay, jitter)
-        leaves, treedef = jax.tree_util.tree_flatten(args)
-        key = treedef, tuple((np.shape(x), str(getattr(x, "dtype", type(x)))) for x in leaves)
-        if key not in self._exe:
-            t0 = time.perf_counter()
-            exp, t = self.exp, self.timing
-            parts = {"scene": exp.scene, "coulomb_scale": exp.coulomb_scale, "kind": exp.kind, "latency": self.latency,
-                     "n_windows": self.n_windows, "timing": t.key()}  # fmt: skip
-            if exp.bounds != metrics.PAPER_BOUNDS:  # the metrics' bounds are part of the program
-                parts["bounds"] = dataclasses.asdict(exp.bounds)
-            prog = programs.compile_program("batched", self._fn, args, parts)
-            self._exe[key] = prog
-            self.programs[prog.source] = self.programs.get(prog.source, 0) + 1
-            self.compile_s += time.perf_counter() - t0
-        out = jax.block_until_ready(self._exe[key](*args))
-        return jax.tree_util.tree_map(np.asarray, out)
+        return (self.mx, self.d0, ctrls, self.task, plants, noise, keys, delay, jitter)
+
+    def compile(self, args: tuple) -> programs.Program:
+        """The batched rollout compiled for ``args`` (:meth:`program_args`), from the program
+        cache where it holds it; recorded in :attr:`records`."""
+        exp, t = self.exp, self.timing
+        parts = {"scene": exp.scene, "coulomb_scale": exp.coulomb_scale, "kind": exp.kind, "latency": self.latency,
+                 "n_windows": self.n_windows, "timing": t.key()}  # fmt: skip
+        if exp.bounds != metrics.PAPER_BOUNDS:  # the metrics' bounds are part of the program
+            parts["bounds"] = dataclasses.asdict(exp.bounds)
+        prog = programs.compile_program("batched", self._fn, args, parts)
+        self.records.append(prog.record())
+        return prog
 
 
 # Worlds per chunk when the config sets none (the config's ``chunk`` is an upper bound on
@@ -346,6 +359,26 @@ def save_chunk(path: pathlib.Path, idx: np.ndarray, res: dict[str, np.ndarray], 
     write_bytes(path, buf.getvalue())
 
 
+class OutOfTime(Exception):
+    """A job stopped between chunks at the time limit of :func:`time_limit` (its finished
+    chunks are on disk: a rerun resumes)."""
+
+
+_DEADLINE: list[float] = []  # time.perf_counter() by which no new chunk may be started
+
+
+@contextlib.contextmanager
+def time_limit(deadline: float | None):
+    """Inside, :func:`run_chunks` starts no chunk it expects to end after ``deadline`` (a
+    ``time.perf_counter()``; the slowest chunk so far is the estimate) and raises
+    :class:`OutOfTime` instead; ``None``: no limit."""
+    _DEADLINE.append(math.inf if deadline is None else deadline)
+    try:
+        yield
+    finally:
+        _DEADLINE.pop()
+
+
 def run_chunks(
     out: pathlib.Path,
     n: int,
@@ -402,6 +435,8 @@ def run_chunks(
                 loaded[c] = got
             else:
                 t_chunk = time.perf_counter()
+                if _DEADLINE and t_chunk + slowest > _DEADLINE[-1]:
+                    raise OutOfTime(f"{label}: time limit, {ran} chunks run and {reused} resumed of {len(chunks)}")
                 r = run_chunk(idx)
                 save_chunk(path, idx, r, fp)
                 slowest = max(slowest, time.perf_counter() - t_chunk)

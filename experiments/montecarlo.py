@@ -187,6 +187,8 @@ def _run(cfg: MonteCarloConfig, out: pathlib.Path, force: bool, dtype: Any) -> d
         "config": cfg.raw,
         "versions": batched.versions(),
         "timings": {**timing, "compile_s": runner.compile_s, "total_s": time.perf_counter() - t_start},
+        "physics_steps": runner.n_windows * runner.timing.arm_every,
+        "programs": runner.records,
     }
     batched.write_text(out / "summary.json", json.dumps(batched.jsonable(doc), indent=2) + "\n")
     _write_worst(cfg, exp.kind, cols, params, draws, out)

@@ -115,6 +115,8 @@ def _run(cfg: SweepConfig, out: pathlib.Path, force: bool, dtype: Any) -> dict[s
             "groups": len(groups(configs)),
             "total_s": time.perf_counter() - t_start,
         },
+        "physics_steps": [r.n_windows * r.timing.arm_every for r in runners.values()],
+        "programs": [rec for r in runners.values() for rec in r.records],
     }
     batched.write_text(out / "sweep.json", _dumps(doc))
     plot_sweep(cfg, exp.kind, cols, out / "sweep.png", exp.bounds)

@@ -189,6 +189,13 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.evidence:
+        from objimp_jax.bench.evidence import check_args, main_from_args
+
+        check_args(args.out, args.budget, args.keep, args.resume)
+        return main_from_args(args)
+    if args.keep or args.resume or args.rehearsal:
+        raise ObjimpError("--keep, --resume and --rehearsal go with --evidence")
     if args.out:
         from objimp_jax import outputs
 
@@ -275,12 +282,25 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="closed-loop throughput on MJX (batched) and on the MuJoCo C engine")
     b.add_argument("--device", default=None, choices=("cpu", "gpu"), help="where JAX runs (default: what it finds)")
     b.add_argument("--quick", action="store_true", help="tiny batches and horizons (a CPU smoke run)")
-    b.add_argument("--out", default=None, help="JSON file to write")
+    b.add_argument("--out", default=None, help="JSON file to write (with --evidence: a folder, resumable)")
+    b.add_argument(
+        "--evidence",
+        action="store_true",
+        help="the GPU figures in one call, within --budget (default 540 s): the bench in float32 and float64 with "
+        "the C engine, the 4096-world Monte Carlo, the GPU sweep and the fig4 tune, each part's JSON in --out",
+    )
+    b.add_argument("--keep", default=None, metavar="DIR",
+                   help="with --evidence: where to write the files to carry back (default OUT/keep)")  # fmt: skip
+    b.add_argument("--resume", default=None, metavar="FILE",
+                   help="with --evidence: an earlier run's evidence.tar.gz, unpacked into --out first")  # fmt: skip
+    b.add_argument("--rehearsal", action="store_true",
+                   help="with --evidence: every part at tiny sizes (a CPU rehearsal of the GPU run)")  # fmt: skip
     b.add_argument("--batches", default=None, help="comma-separated batch sizes, e.g. 1,64,16384")
     b.add_argument("--steps", type=int, default=None, help="physics steps per world and run (rounded up to arm ticks)")
     b.add_argument("--repeats", type=int, default=None, help="timed runs per measurement, median (default 3)")
     b.add_argument("--sections", default=None, help="comma-separated subset of the sections (see BENCHMARKS.md)")
-    b.add_argument("--budget", type=float, default=None, help="seconds; skip optional sections that would overrun")
+    b.add_argument("--budget", type=float, default=None,
+                   help="seconds; skip optional sections that would overrun (--evidence: default 540)")  # fmt: skip
     b.add_argument("--compile-workers", type=int, default=None, help="threads compiling batch sizes (GPU default 4)")
     b.add_argument("--precision", default=None, choices=("float32", "float64"), help="default float32")
     b.add_argument("--matmul-precision", default="highest", help="jax_default_matmul_precision (default highest)")

@@ -175,6 +175,38 @@ def test_gradient_descent_uses_the_same_worlds_at_every_iteration():
     assert checked == [0, 1, 2, 3]
 
 
+def test_gradient_descent_resumes_from_its_checkpoint(tmp_path):
+    """Stopped after two iterations and resumed from the checkpoint, the run is the run that
+    never stopped: the same iterates, history and optimiser state (Adam's moments)."""
+    centres = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]
+    args = (np.array([3.0, -2.0]), None, "adam", 5, 0.1)
+    whole = search.gradient_descent(_Quadratic(centres), *args, clip_norm=5.0)
+
+    class _Stop(Exception):
+        pass
+
+    def stop_at_2(it, theta):
+        if it == 2:
+            raise _Stop
+        return {}
+
+    ck = search.Checkpoint(tmp_path / "ck.npz", "config-a")
+    with pytest.raises(_Stop):
+        search.gradient_descent(_Quadratic(centres), *args, clip_norm=5.0, on_iterate=stop_at_2, checkpoint=ck)
+    with np.load(ck.path) as z:
+        assert int(z["next_iteration"]) == 2 and str(z["key"]) == "config-a"
+    resumed = search.gradient_descent(_Quadratic(centres), *args, clip_norm=5.0, checkpoint=ck)
+    assert resumed["complete"] and len(resumed["history"]) == 5
+    for a, b in zip(whole["history"], resumed["history"], strict=True):
+        assert a["theta"] == b["theta"] and a["objective"] == b["objective"] and a["rollouts"] == b["rollouts"]
+    # A checkpoint of another config is not resumed from; a passed deadline starts nothing.
+    other = search.gradient_descent(_Quadratic(centres), *args, clip_norm=5.0, deadline=0.0,
+                                    checkpoint=search.Checkpoint(ck.path, "config-b"))  # fmt: skip
+    assert not other["complete"] and other["history"] == []
+    cut = search.gradient_descent(_Quadratic(centres), *args[:3], 7, 0.1, clip_norm=5.0, checkpoint=ck, deadline=0.0)
+    assert not cut["complete"] and len(cut["history"]) == 5  # resumed, then stopped at the deadline
+
+
 def test_montecarlo_world_keys_do_not_depend_on_the_batch():
     from objimp_jax.experiments import montecarlo
 

@@ -137,6 +137,10 @@ class Problem:
             self.compile_s += time.perf_counter() - t0
         return jax.tree_util.tree_map(np.asarray, jax.block_until_ready(self._exe[key](*args)))
 
+    def records(self) -> list[dict[str, Any]]:
+        """Each compiled program's name, source (traced or cache) and seconds."""
+        return [p.record() for p in self._exe.values()]
+
     def gains_of(self, theta: Any) -> Gains:
         """Concrete gains for ``theta`` (P,)."""
         return self.space.gains(jnp.asarray(theta, self.dtype), self.base)

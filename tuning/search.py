@@ -18,7 +18,11 @@ world rollouts spent.
 
 from __future__ import annotations
 
+import dataclasses
+import io
 import itertools
+import json
+import pathlib
 import time
 from typing import Any
 
@@ -26,8 +30,44 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from objimp_jax import outputs
 from objimp_jax.tuning import cmaes, evaluate, objective, optim
 from objimp_jax.tuning.evaluate import Problem
+
+
+@dataclasses.dataclass(frozen=True)
+class Checkpoint:
+    """Where gradient descent keeps its state after every iteration: the next iterate, the
+    optimiser's state and the history so far, in one ``.npz`` file stamped with ``key`` (the
+    config's fingerprint); a file of another key, or unreadable, is not resumed from."""
+
+    path: pathlib.Path
+    key: str
+
+    def save(self, next_iteration: int, theta: Any, state: Any, history: list[dict[str, Any]]) -> None:
+        """Write the state atomically (a crash leaves the previous checkpoint whole)."""
+        leaves = {f"state_{i}": np.asarray(x) for i, x in enumerate(jax.tree_util.tree_leaves(state))}
+        buf = io.BytesIO()
+        np.savez(buf, key=np.asarray(self.key), next_iteration=np.asarray(next_iteration),
+                 theta=np.asarray(theta), history=np.asarray(json.dumps(history)), **leaves)  # fmt: skip
+        outputs.write_bytes(self.path, buf.getvalue())
+
+    def load(self, theta: Any, state: Any) -> tuple[int, Any, Any, list[dict[str, Any]]] | None:
+        """``(next_iteration, theta, state, history)`` with the dtypes and structure of the
+        given ``theta`` and ``state``; ``None`` where there is no checkpoint of this key."""
+        try:
+            with np.load(self.path) as z:
+                if str(z["key"]) != self.key:
+                    return None
+                leaves, tree = jax.tree_util.tree_flatten(state)
+                saved = [z[f"state_{i}"] for i in range(len(leaves))]
+                out_state = jax.tree_util.tree_unflatten(
+                    tree, [jnp.asarray(x, jnp.asarray(t).dtype) for x, t in zip(saved, leaves, strict=True)]
+                )
+                th = jnp.asarray(z["theta"], jnp.asarray(theta).dtype)
+                return int(z["next_iteration"]), th, out_state, json.loads(str(z["history"]))
+        except (OSError, KeyError, ValueError):
+            return None
 
 
 def robust_np(J: np.ndarray, spec: objective.ObjectiveSpec) -> float:
@@ -56,6 +96,8 @@ def gradient_descent(
     schedule: str = "constant",
     progress: Any = None,
     on_iterate: Any = None,
+    checkpoint: Checkpoint | None = None,
+    deadline: float | None = None,
 ) -> dict[str, Any]:
     """Run ``iterations`` gradient evaluations (``iterations − 1`` steps) from ``theta0``;
     ``log`` takes a line per iteration, ``progress`` (a :class:`objimp_jax.progress.Bar`
@@ -64,9 +106,14 @@ def gradient_descent(
     may return a dict merged into that iteration's entry (e.g. the held-out pass rate of
     the iterate); its rollouts and time are not the method's (not in ``rollouts``, ``wall_s``).
 
+    With ``checkpoint``, the state is saved after every iteration and a run resumes from
+    it; with ``deadline`` (a ``time.perf_counter()``), no iteration is started that the
+    slowest so far (its compile left out) would end after it.
+
     Returns ``history`` (one entry per evaluation: objective, its aggregates, the true peak
     over worlds, worlds passing, theta, gradient norm, rollouts and wall time so far), the
-    best ``theta`` (lowest objective) and its iteration.
+    best ``theta`` (lowest objective) and its iteration, and ``complete`` (every iteration
+    done, not stopped at the deadline).
     """
     spec = problem.spec
     # "cosine": the step decays to a tenth over the run. Adam's steps do not shrink with the
@@ -77,8 +124,17 @@ def gradient_descent(
     theta = jnp.asarray(theta0, problem.dtype)
     state = opt.init(theta)
     update = jax.jit(opt.update)
-    history, t0, spent, aside = [], time.perf_counter(), 0, 0.0
-    for it in range(iterations):
+    history, start = [], 0
+    if checkpoint is not None and (ck := checkpoint.load(theta, state)) is not None:
+        start, theta, state, history = ck
+    t0, aside, slowest = time.perf_counter(), 0.0, 0.0
+    spent, wall0 = (history[-1]["rollouts"], history[-1]["wall_s"]) if history else (0, 0.0)
+    complete = True
+    for it in range(start, iterations):
+        t_it, c_it = time.perf_counter(), getattr(problem, "compile_s", 0.0)
+        if deadline is not None and t_it + slowest > deadline:
+            complete = False
+            break
         r = problem.value_and_jacobian(theta, worlds)
         spent += len(r["J"])
         w = np.asarray(objective.robust_weights(jnp.asarray(r["J"]), spec.robust, spec.cvar_alpha))
@@ -91,7 +147,7 @@ def gradient_descent(
             "theta": np.asarray(theta, float).tolist(),
             "grad_norm": float(np.linalg.norm(grad)),
             "rollouts": spent,
-            "wall_s": time.perf_counter() - t0 - aside,
+            "wall_s": wall0 + time.perf_counter() - t0 - aside,
         }
         if on_iterate is not None:
             t1 = time.perf_counter()
@@ -106,8 +162,14 @@ def gradient_descent(
         if it < iterations - 1:
             upd, state = update(jnp.asarray(grad, problem.dtype), state, theta)
             theta = optim.apply_updates(theta, upd)
+        if checkpoint is not None:
+            checkpoint.save(it + 1, theta, state, history)
+        slowest = max(slowest, time.perf_counter() - t_it - (getattr(problem, "compile_s", 0.0) - c_it))
+    if not history:
+        return {"history": [], "best_iteration": None, "theta": np.asarray(theta, float), "complete": False}
     best = int(np.argmin([h["objective"] for h in history]))
-    return {"history": history, "best_iteration": best, "theta": np.asarray(history[best]["theta"])}
+    return {"history": history, "best_iteration": best, "theta": np.asarray(history[best]["theta"]),
+            "complete": complete and len(history) == iterations}  # fmt: skip
 
 
 def grid_thetas(theta0: np.ndarray, lows: np.ndarray, highs: np.ndarray, points: int) -> np.ndarray:

@@ -52,14 +52,53 @@ def _log(msg: str) -> None:
     progress.write(f"tune: {msg}")
 
 
-def run_tune(cfg: TuneConfig, out: str | pathlib.Path, log: Any = _log) -> dict[str, Any]:
+def run_tune(
+    cfg: TuneConfig,
+    out: str | pathlib.Path,
+    log: Any = _log,
+    checkpoint: str | pathlib.Path | None = None,
+    deadline: float | None = None,
+) -> dict[str, Any]:
     """Run the tuning of ``cfg`` and write its outputs into ``out``; returns the report.
-    ``out`` is checked first (:func:`objimp_jax.outputs.check_output_dir`)."""
+    ``out`` is checked first (:func:`objimp_jax.outputs.check_output_dir`).
+
+    ``checkpoint``: a file where gradient descent keeps its state after every iteration and
+    resumes from (:class:`objimp_jax.tuning.search.Checkpoint`). ``deadline`` (a
+    ``time.perf_counter()``): no iteration, search or evaluation starts after it; a run
+    stopped so returns a partial report (``complete`` false: the iterations done, their
+    history and times) and writes nothing into ``out``."""
     out = outputs.check_output_dir(out, "tune")
+    ck = None if checkpoint is None else search.Checkpoint(pathlib.Path(checkpoint), exp_config.fingerprint(cfg.raw))
     with batched.precision(cfg.mc.common.precision) as dtype:
-        doc, files = _run(cfg, dtype, log)
-    outputs.write_files(out, files)
+        doc, files = _run(cfg, dtype, log, ck, deadline)
+    if files:
+        outputs.write_files(out, files)
     return doc
+
+
+def _late(deadline: float | None) -> bool:
+    return deadline is not None and time.perf_counter() > deadline
+
+
+def _partial(cfg: TuneConfig, problem: Any, hist: list[dict[str, Any]], stopped: str, t_start: float) -> dict[str, Any]:
+    """The report of a run stopped at its deadline before ``stopped``."""
+    return batched.jsonable({
+        "complete": False,
+        "stopped_before": stopped,
+        "experiment": problem.exp.name,
+        "precision": cfg.mc.common.precision,
+        "solver": {"setting": cfg.solver, "iterations": int(problem.mx.opt.iterations),
+                   "ls_iterations": int(problem.mx.opt.ls_iterations)},
+        "iterations": cfg.iterations,
+        "iterations_done": len(hist),
+        "n_train": cfg.n_train,
+        "physics_steps": problem.n_windows * problem.timing.arm_every,
+        "tangents_per_rollout": problem.space.size,
+        "history": hist,
+        "programs": problem.records(),
+        "timings": {"compile_s": problem.compile_s, "total_s": time.perf_counter() - t_start},
+        "rollouts_total": problem.rollouts,
+    })  # fmt: skip
 
 
 def _box(cfg: TuneConfig, space: Any, theta0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -97,7 +136,9 @@ def _pass_counts(m: dict[str, np.ndarray], infeasible: np.ndarray) -> dict[str, 
     return out
 
 
-def _run(cfg: TuneConfig, dtype: Any, log: Any) -> tuple[dict[str, Any], dict[str, bytes]]:
+def _run(
+    cfg: TuneConfig, dtype: Any, log: Any, checkpoint: Any = None, deadline: float | None = None
+) -> tuple[dict[str, Any], dict[str, bytes]]:
     t_start = time.perf_counter()
     exp = exp_config.experiment_of(cfg.mc.common)
     paper_exp = paper.get(exp.name)
@@ -170,9 +211,12 @@ def _run(cfg: TuneConfig, dtype: Any, log: Any) -> tuple[dict[str, Any], dict[st
     c0 = problem.compile_s
     grad = search.gradient_descent(
         problem, theta0, train, cfg.optimizer, cfg.iterations, cfg.learning_rate, cfg.clip_norm, None, cfg.schedule,
-        bar, held_check,
+        bar, held_check, checkpoint, deadline,
     )  # fmt: skip
     hist = grad["history"]
+    if not grad["complete"]:
+        bar.close()
+        return _partial(cfg, problem, hist, "gradient", t_start), {}
     grad_compile = problem.compile_s - c0 - check_s[1]
     gradient = {
         "optimizer": cfg.optimizer,
@@ -193,6 +237,9 @@ def _run(cfg: TuneConfig, dtype: Any, log: Any) -> tuple[dict[str, Any], dict[st
     # The baselines on the same objective and worlds.
     methods: dict[str, dict[str, Any]] = {}
     for name in cfg.search_methods:
+        if _late(deadline):
+            bar.close()
+            return _partial(cfg, problem, hist, f"search {name}", t_start), {}
         c0 = problem.compile_s
         if name == "cmaes":
             log(f"cmaes: {cfg.generations} generations of {cfg.popsize} x {cfg.n_train} worlds")
@@ -239,6 +286,9 @@ def _run(cfg: TuneConfig, dtype: Any, log: Any) -> tuple[dict[str, Any], dict[st
             pair_worlds.append(ws)
             where[name, grp] = slice(i, i + len(inf))
             i += len(inf)
+    if _late(deadline):
+        bar.close()
+        return _partial(cfg, problem, hist, "evaluation", t_start), {}
     log(f"evaluating {len(sets)} gain sets on {i // len(sets)} worlds each")
     t_eval = time.perf_counter()
     r = evaluate.evaluate_pairs(problem, evaluate.concat(pair_gains), evaluate.concat(pair_worlds), chunk, bar)
@@ -330,6 +380,9 @@ def _run(cfg: TuneConfig, dtype: Any, log: Any) -> tuple[dict[str, Any], dict[st
         "crn_check": crn,
         "timings": {"evaluation_s": t_eval, "compile_s": problem.compile_s, "total_s": time.perf_counter() - t_start},
         "rollouts_total": problem.rollouts,
+        "complete": True,
+        "physics_steps": problem.n_windows * problem.timing.arm_every,
+        "programs": problem.records(),
         "config": cfg.raw,
         "versions": batched.versions(),
         "host": {"cpus": os.cpu_count(), "machine": platform.machine(), "date": time.strftime("%Y-%m-%d")},
