@@ -52,6 +52,9 @@ DEFAULT_BUDGET_S = 540.0
 MAX_FILES = 8
 MAX_FILE_BYTES = 16 * 2**20
 TARBALL = "evidence.tar.gz"
+# A part is not started with less than this left of the budget (a first chunk compiles for
+# about a minute on a GPU: it would be killed before it wrote anything); --rehearsal: 0.
+MIN_PART_S = 45.0
 # Each bench run's batches and sections, and its share of the whole budget (run.run skips
 # what would overrun it); --rehearsal: the --quick run in float32, one tiny batch in float64.
 BENCH = {
@@ -395,6 +398,31 @@ def _dumps(doc: Any) -> str:
     return json.dumps(batched.jsonable(doc), indent=2, default=str) + "\n"
 
 
+def targets(docs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Issue 30's targets, each ``[value, met]`` where its part measured it."""
+    t: dict[str, Any] = {}
+    b, mc = docs.get("bench", {}), docs.get("montecarlo", {})
+    f32 = (b.get("side_by_side") or {}).get("float32") or {}
+    if (f32.get("best") or {}).get("env_steps_per_s"):
+        v = f32["best"]["env_steps_per_s"]
+        t["env_steps_per_s_ge_6M"] = [v, v >= 6e6]
+    if f32.get("ratio_vs_c_engine_all_threads"):
+        v = f32["ratio_vs_c_engine_all_threads"]
+        t["ratio_vs_c_engine_all_threads_ge_10"] = [v, v >= 10]
+    if f32.get("compile_s"):
+        t["compile_le_30s"] = [f32["compile_s"], f32["compile_s"] <= 30]
+    if mc.get("status") == "done":
+        t["montecarlo_4096_worlds_le_60s_wall"] = [mc["wall_s"], mc["wall_s"] <= 60]
+        t["second_compile_le_5s"] = [mc["second_compile"]["wall_s"], mc["second_compile"]["wall_s"] <= 5]
+    return t
+
+
+def overview(common: dict[str, Any], docs: dict[str, dict[str, Any]], elapsed_s: float) -> dict[str, Any]:
+    """``evidence.json``: the machine, each part's status and summary line, the targets."""
+    return {**common, "elapsed_s": elapsed_s, "parts": {k: v.get("status") for k, v in docs.items()},
+            "summaries": {k: v.get("summary") for k, v in docs.items()}, "targets": targets(docs)}  # fmt: skip
+
+
 def run_evidence(
     out: str, budget_s: float | None = None, keep: str | None = None, resume: str | None = None, rehearsal: bool = False
 ) -> dict[str, Any]:
@@ -433,7 +461,7 @@ def run_evidence(
             continue
         started = now() - t0
         events.mark()
-        if now() >= ctx["deadline"]:
+        if now() >= ctx["deadline"] - (0.0 if rehearsal else MIN_PART_S):
             d: dict[str, Any] = {"status": "skipped", "why": "no time left in the budget"}
         else:
             try:
@@ -450,10 +478,14 @@ def run_evidence(
         outputs.write_text(path, _dumps(d))
         docs[name] = d
         log(f"evidence: {name} {d['status']} ({d['part_wall_s']:.1f} s): {d['summary']}")
-        kept = pack(out_p, keep_p, docs, {**common, "parts": {k: v.get("status") for k, v in docs.items()}})
-    doc = {**common, "elapsed_s": now() - t0, "parts": {k: v.get("status") for k, v in docs.items()},
-           "summaries": {k: v.get("summary") for k, v in docs.items()}}  # fmt: skip
+        pack(out_p, keep_p, docs, overview(common, docs, now() - t0))
+    doc = overview(common, docs, now() - t0)
     kept = pack(out_p, keep_p, docs, doc)
+    if doc["targets"]:
+        log(
+            "evidence: targets "
+            + ", ".join(f"{k} {'met' if m else 'MISSED'} ({v:.3g})" for k, (v, m) in doc["targets"].items())
+        )
     log(f"evidence: keep these {len(kept)} files of {keep_p}: {', '.join(kept)}")
     doc["late_compiles"] = ctx["late_compiles"]
     return doc

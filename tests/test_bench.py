@@ -1,8 +1,10 @@
-"""``objimp bench --device cpu --quick`` end to end: it runs, and its JSON has the documented keys
-with positive, finite numbers.
+"""``objimp bench --evidence --rehearsal`` end to end on the CPU: every part of the GPU call at
+tiny sizes (its bench part is ``objimp bench --quick`` in float32, whose JSON has the documented
+keys with positive, finite numbers), the files it keeps, and a second call resumed from its
+tarball; the command's refusals; the time limit of chunked jobs.
 
-The benchmark runs in a subprocess: it sets JAX's precision for itself (float32), which must
-not leak into the other tests' float64 session.
+The command runs in a subprocess: it sets JAX's precision for itself (float32, float64), which
+must not leak into the other tests' float64 session.
 """
 
 from __future__ import annotations
@@ -13,26 +15,43 @@ import os
 import pathlib
 import subprocess
 import sys
+import tarfile
+import time
 
+import numpy as np
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+PARTS = ("bench", "montecarlo", "sweep", "tune")
 
 
 def _positive(x) -> bool:
     return isinstance(x, int | float) and math.isfinite(x) and x > 0
 
 
-@pytest.fixture(scope="module")
-def quick_doc(tmp_path_factory):
-    out = tmp_path_factory.mktemp("bench") / "bench.json"
+def _objimp(*args: str) -> subprocess.CompletedProcess:
     env = dict(os.environ)
     env.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
     env["JAX_PLATFORMS"] = "cpu"
-    cmd = [sys.executable, "-m", "objimp_jax.cli", "bench", "--device", "cpu", "--quick", "--out", str(out)]
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return json.loads(out.read_text()), proc.stdout
+    cmd = [sys.executable, "-m", "objimp_jax.cli", *args]
+    return subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+
+
+@pytest.fixture(scope="module")
+def rehearsal(tmp_path_factory):
+    base = tmp_path_factory.mktemp("evidence")
+    t = time.perf_counter()
+    proc = _objimp("bench", "--device", "cpu", "--evidence", "--rehearsal", "--out", str(base / "ev"),
+                   "--keep", str(base / "keep"))  # fmt: skip
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    print(f"rehearsal: {time.perf_counter() - t:.1f} s")
+    return base, proc.stdout
+
+
+@pytest.fixture(scope="module")
+def quick_doc(rehearsal):
+    base, stdout = rehearsal
+    return json.loads((base / "ev" / "bench_float32.json").read_text()), stdout
 
 
 def test_quick_bench_writes_the_documented_keys(quick_doc):
@@ -86,3 +105,85 @@ def test_quick_bench_c_loop_matches_the_reference_loop(quick_doc):
 def test_quick_bench_prints_a_table(quick_doc):
     _, stdout = quick_doc
     assert "env-steps/s" in stdout and "best: batch" in stdout
+
+
+def test_rehearsal_runs_every_part_and_writes_its_json(rehearsal):
+    base, stdout = rehearsal
+    for name in PARTS:
+        d = json.loads((base / "ev" / f"{name}.json").read_text())
+        assert d["status"] == "done", (name, d.get("error"), d.get("why"))
+        assert d["rehearsal"] is True and d["platform"] == "cpu" and d["device"]
+        assert {"jax", "jaxlib", "mujoco", "mujoco-mjx"} <= set(d["versions"]) and "commit" in d
+        assert d["solver"] and d["precision"]
+        assert _positive(d["env_steps_per_s"]), name
+        assert d["compile_s"] is not None and "xla_cache" in d
+        assert f"evidence: {name} done" in stdout
+    bench = json.loads((base / "ev" / "bench.json").read_text())
+    assert set(bench["side_by_side"]) == {"float32", "float64"}
+    assert _positive(bench["c_engine_all_threads_env_steps_per_s"])
+    mc = json.loads((base / "ev" / "montecarlo.json").read_text())
+    assert mc["n_worlds"] == 4 and mc["chunks"]["chunks_run"] == 2
+    assert mc["programs_by_source"]["traced"] + mc["programs_by_source"]["cache"] >= 1
+    assert mc["second_compile"]["source"] == "cache"  # a second run's program comes from the cache
+    tune = json.loads((base / "ev" / "tune.json").read_text())
+    assert tune["iterations_done"] == tune["iterations"] == 3 and _positive(tune["s_per_iteration"])
+
+
+def test_rehearsal_keeps_few_small_files_and_resumes_from_them(rehearsal, tmp_path):
+    base, stdout = rehearsal
+    kept = sorted(p.name for p in (base / "keep").iterdir())
+    assert len(kept) <= 8 and all((base / "keep" / k).stat().st_size <= 16 * 2**20 for k in kept)
+    assert "evidence.tar.gz" in kept and "evidence.json" in kept and f"keep these {len(kept)} files" in stdout
+    with tarfile.open(base / "keep" / "evidence.tar.gz") as tf:
+        names = set(tf.getnames())
+    assert {f"{n}.json" for n in PARTS} | {"tune_checkpoint.npz", "montecarlo/summary.json"} <= names
+    # A fresh folder, the tarball unpacked: every part is done already, nothing runs again.
+    proc = _objimp("bench", "--device", "cpu", "--evidence", "--rehearsal", "--out", str(tmp_path / "ev"),
+                   "--resume", str(base / "keep" / "evidence.tar.gz"))  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for name in PARTS:
+        assert f"evidence: {name} done in an earlier call" in proc.stdout
+    assert (tmp_path / "ev" / "keep" / "evidence.tar.gz").is_file()
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [(["--budget", "0"], "--budget"), (["--budget", "nan"], "--budget"), (["--resume", "missing.tar.gz"], "--resume")],
+)
+def test_evidence_refuses_bad_arguments_in_one_line(tmp_path, capsys, extra, message):
+    from objimp_jax import cli
+
+    assert cli.main(["bench", "--evidence", "--out", str(tmp_path / "ev"), *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("objimp: error: ") and message in err[0]
+    assert not (tmp_path / "ev").exists()
+
+
+def test_evidence_refuses_an_out_that_is_a_file(tmp_path, capsys):
+    from objimp_jax import cli
+
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert cli.main(["bench", "--evidence", "--out", str(f)]) == 2
+    assert capsys.readouterr().err.startswith("objimp: error: --out")
+    assert cli.main(["bench", "--rehearsal"]) == 2
+
+
+def test_chunked_jobs_stop_between_chunks_at_their_time_limit(tmp_path):
+    """No chunk starts past the limit; the chunks done stay on disk and a rerun resumes."""
+    from objimp_jax.experiments import batched
+
+    ran = []
+
+    def run_chunk(idx):
+        ran.append(idx[0])
+        return {"x": np.asarray(idx, float)}
+
+    with batched.time_limit(time.perf_counter() - 1.0), pytest.raises(batched.OutOfTime):
+        batched.run_chunks(tmp_path, 4, 2, run_chunk, "test")
+    assert ran == [] and not (tmp_path / "chunks").exists()
+    res, t = batched.run_chunks(tmp_path, 4, 2, run_chunk, "test")
+    np.testing.assert_array_equal(res["x"], [0, 1, 2, 3])
+    with batched.time_limit(time.perf_counter() - 1.0):  # every chunk on disk: nothing to start
+        res, t = batched.run_chunks(tmp_path, 4, 2, run_chunk, "test")
+    assert t["chunks_reused"] == 2 and t["chunks_run"] == 0
