@@ -57,21 +57,26 @@ TARBALL = "evidence.tar.gz"
 MIN_PART_S = 45.0
 # Each bench run's batches and sections, and its share of the whole budget (run.run skips
 # what would overrun it); --rehearsal: the --quick run in float32, one tiny batch in float64.
+# One batch each (the 2026-12-13 H100 run's best), compiled alone: a second program would
+# compile after it, beyond the share.
 BENCH = {
-    "float32": {"batches": "65536,16384", "sections": "mjx,c_engine,memory", "share": 0.35},
-    "float64": {"batches": "65536", "sections": "mjx,memory", "share": 0.2},
+    "float32": {"batches": "65536", "sections": "mjx,c_engine,memory", "share": 0.4},
+    "float64": {"batches": "65536", "sections": "mjx,memory", "share": 0.3},
 }
 REHEARSAL_BENCH = {
     "float32": {"batches": None, "sections": None, "share": 1.0},
     "float64": {"batches": "8", "sections": "mjx", "share": 1.0},
 }
-# --rehearsal: the configs' keys replaced (tiny horizons, worlds and iterations).
+# --rehearsal: the configs' keys replaced (tiny worlds and iterations). The Monte Carlo and the
+# sweep run the test suite's batched program (fig4, 0.25 s, 2 worlds, float64, no latency),
+# which a test session compiles once for all its processes (tests/README.md).
 REHEARSAL = {
-    "montecarlo": {"n_worlds": 4, "duration": 0.01, "chunk": 2},
-    "sweep": {"duration": 0.01, "chunk": 4},
+    "montecarlo": {"n_worlds": 4, "duration": 0.25, "chunk": 2},
+    "sweep": {"duration": 0.25, "chunk": 2},
     "tune": {"duration": 0.01, "n_train_worlds": 2, "n_heldout_worlds": 2, "chunk": 4,
              "tune": {"iterations": 3, "heldout_every": 2}, "search": {"methods": ["random"], "samples": 2}},
 }  # fmt: skip
+REHEARSAL_NO_LATENCY = ("control_delay", "period_jitter")
 
 
 class XlaCacheEvents:
@@ -109,7 +114,7 @@ def config_path(name: str) -> pathlib.Path:
 
 def raw_config(part: str, rehearsal: bool) -> dict[str, Any]:
     """The parsed TOML of a part's config, with :data:`REHEARSAL`'s keys under ``rehearsal``
-    (the sweep's axes cut to two values each)."""
+    (the sweep's axes cut to 2 x 2 x 1 values, the Monte Carlo's latency left out)."""
     from objimp_jax.experiments import config
 
     raw = config.load_toml(config_path(CONFIGS[part]))
@@ -118,8 +123,11 @@ def raw_config(part: str, rehearsal: bool) -> dict[str, Any]:
     raw = copy.deepcopy(raw)
     for k, v in REHEARSAL[part].items():
         raw[k] = {**raw.get(k, {}), **v} if isinstance(v, dict) else v
+    if part == "montecarlo":  # no latency: the sweep's program, compiled once for both
+        raw["uncertain"] = {k: v for k, v in raw["uncertain"].items() if k not in REHEARSAL_NO_LATENCY}
     if part == "sweep":
-        raw["axes"] = {k: (v[:2] if isinstance(v, list) else {**v, "num": 2}) for k, v in raw["axes"].items()}
+        axes = {k: (v[:2] if isinstance(v, list) else {**v, "num": 2}) for k, v in raw["axes"].items()}
+        raw["axes"] = {k: (v[:1] if k == "object_mass_scale" else v) for k, v in axes.items()}
     return raw
 
 
