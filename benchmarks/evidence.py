@@ -133,15 +133,22 @@ def raw_config(part: str, rehearsal: bool) -> dict[str, Any]:
 
 def commit() -> str | None:
     """The project's commit: ``$OBJIMP_COMMIT``, else ``git rev-parse`` where the package is a
-    checkout, else ``None`` (an installed wheel)."""
+    checkout (``-dirty`` where it has uncommitted changes), else ``None`` (an installed wheel)."""
     if os.environ.get("OBJIMP_COMMIT"):
         return os.environ["OBJIMP_COMMIT"]
-    here = pathlib.Path(__file__).resolve().parent
-    try:
-        r = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
-    except (OSError, subprocess.SubprocessError):
+    here = str(pathlib.Path(__file__).resolve().parent)
+
+    def git(*args: str) -> str | None:
+        try:
+            r = subprocess.run(["git", "-C", here, *args], capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return r.stdout.strip() if r.returncode == 0 else None
+
+    head = git("rev-parse", "HEAD")
+    if not head:
         return None
-    return (r.stdout.strip() or None) if r.returncode == 0 else None
+    return head + ("-dirty" if git("status", "--porcelain", "--untracked-files=no") else "")
 
 
 def _from_cache(records: list[dict[str, Any]]) -> dict[str, int]:

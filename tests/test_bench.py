@@ -41,10 +41,11 @@ def _objimp(*args: str) -> subprocess.CompletedProcess:
 def rehearsal(tmp_path_factory):
     base = tmp_path_factory.mktemp("evidence")
     t = time.perf_counter()
+    # A budget that a loaded 2-core machine does not overrun: every part is expected done.
     proc = _objimp("bench", "--device", "cpu", "--evidence", "--rehearsal", "--out", str(base / "ev"),
-                   "--keep", str(base / "keep"))  # fmt: skip
+                   "--keep", str(base / "keep"), "--budget", "3000")  # fmt: skip
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    print(f"rehearsal: {time.perf_counter() - t:.1f} s")
+    print(f"rehearsal: {time.perf_counter() - t:.1f} s")  # shown with -s: its cost in the suite
     return base, proc.stdout
 
 
@@ -139,7 +140,7 @@ def test_rehearsal_keeps_few_small_files_and_resumes_from_them(rehearsal, tmp_pa
     assert {f"{n}.json" for n in PARTS} | {"tune_checkpoint.npz", "montecarlo/summary.json"} <= names
     # A fresh folder, the tarball unpacked: every part is done already, nothing runs again.
     proc = _objimp("bench", "--device", "cpu", "--evidence", "--rehearsal", "--out", str(tmp_path / "ev"),
-                   "--resume", str(base / "keep" / "evidence.tar.gz"))  # fmt: skip
+                   "--resume", str(base / "keep" / "evidence.tar.gz"), "--budget", "3000")  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
     for name in PARTS:
         assert f"evidence: {name} done in an earlier call" in proc.stdout
