@@ -375,7 +375,7 @@ class _StandIn(__import__("tuning.evaluate", fromlist=["Problem"]).Problem):
         self.mx = self.runner.mx
         self.n_windows = 5
         self.time_series_t = np.arange(5) * 1e-3
-        self.compile_s, self.rollouts = 0.0, 0
+        self.compile_s, self.rollouts, self._exe = 0.0, 0, {}
 
     @staticmethod
     def _J(g, scale):

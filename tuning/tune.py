@@ -80,7 +80,8 @@ def _late(deadline: float | None) -> bool:
     return deadline is not None and time.perf_counter() > deadline
 
 
-def _partial(cfg: TuneConfig, problem: Any, hist: list[dict[str, Any]], stopped: str, t_start: float) -> dict[str, Any]:
+def _partial(cfg: TuneConfig, problem: Any, hist: list[dict[str, Any]], stopped: str, t_start: float,
+             steps: int) -> dict[str, Any]:  # fmt: skip
     """The report of a run stopped at its deadline before ``stopped``."""
     return batched.jsonable({
         "complete": False,
@@ -92,7 +93,7 @@ def _partial(cfg: TuneConfig, problem: Any, hist: list[dict[str, Any]], stopped:
         "iterations": cfg.iterations,
         "iterations_done": len(hist),
         "n_train": cfg.n_train,
-        "physics_steps": problem.n_windows * problem.timing.arm_every,
+        "physics_steps": steps,
         "tangents_per_rollout": problem.space.size,
         "history": hist,
         "programs": problem.records(),
@@ -216,7 +217,7 @@ def _run(
     hist = grad["history"]
     if not grad["complete"]:
         bar.close()
-        return _partial(cfg, problem, hist, "gradient", t_start), {}
+        return _partial(cfg, problem, hist, "gradient", t_start, problem.n_windows * timing.arm_every), {}
     grad_compile = problem.compile_s - c0 - check_s[1]
     gradient = {
         "optimizer": cfg.optimizer,
@@ -239,7 +240,7 @@ def _run(
     for name in cfg.search_methods:
         if _late(deadline):
             bar.close()
-            return _partial(cfg, problem, hist, f"search {name}", t_start), {}
+            return _partial(cfg, problem, hist, f"search {name}", t_start, problem.n_windows * timing.arm_every), {}
         c0 = problem.compile_s
         if name == "cmaes":
             log(f"cmaes: {cfg.generations} generations of {cfg.popsize} x {cfg.n_train} worlds")
@@ -288,7 +289,7 @@ def _run(
             i += len(inf)
     if _late(deadline):
         bar.close()
-        return _partial(cfg, problem, hist, "evaluation", t_start), {}
+        return _partial(cfg, problem, hist, "evaluation", t_start, problem.n_windows * timing.arm_every), {}
     log(f"evaluating {len(sets)} gain sets on {i // len(sets)} worlds each")
     t_eval = time.perf_counter()
     r = evaluate.evaluate_pairs(problem, evaluate.concat(pair_gains), evaluate.concat(pair_worlds), chunk, bar)
@@ -381,7 +382,7 @@ def _run(
         "timings": {"evaluation_s": t_eval, "compile_s": problem.compile_s, "total_s": time.perf_counter() - t_start},
         "rollouts_total": problem.rollouts,
         "complete": True,
-        "physics_steps": problem.n_windows * problem.timing.arm_every,
+        "physics_steps": problem.n_windows * timing.arm_every,
         "programs": problem.records(),
         "config": cfg.raw,
         "versions": batched.versions(),
