@@ -289,6 +289,7 @@ def _job_doc(job: dict[str, Any], n: int, steps: int, timings: dict[str, Any], w
         "env_steps_per_s": worlds_run * steps / run_s if worlds_run else None,
         "programs": job["programs"],
         "programs_by_source": _from_cache(job["programs"]),
+        **({} if job["programs"] else {"programs_note": "none compiled: an earlier part's, still in memory"}),
         "job_summary": {k: v for k, v in job.items() if k in ("pass_rate", "pass_rate_ci", "n_pass", "n_diverged")},
     }
 
