@@ -398,6 +398,15 @@ def main_from_args(args: argparse.Namespace) -> int:
         for prec in ("float32", "float64"):
             log(f"{prec}: {mc[prec]['n_pass']}/{mc['n_worlds']} pass, {mc[prec]['n_flips']} flip under the control")
         return 0
+    if getattr(args, "impact", False):
+        from objimp_jax.bench import impact
+
+        d = args.impact_duration
+        if d is not None and not d > 0:
+            raise ObjimpError(f"--impact-duration: expected a positive number of seconds, got {d}")
+        doc = impact.impact_table(base=impact.base_experiment(d), out=args.out)
+        log(impact.markdown(doc))
+        return 0
     if getattr(args, "solver_check", False):
         if args.matmul_precision:
             jax.config.update("jax_default_matmul_precision", args.matmul_precision)

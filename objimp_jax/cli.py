@@ -301,6 +301,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --solver-check: write the check's document from the cells already done, running nothing",
     )
     b.add_argument(
+        "--impact",
+        action="store_true",
+        help="fig5's impact on the scale: the whole-run internal-force peak on the C engine against each factor "
+        "varied alone (BENCHMARKS.md), then exit",
+    )
+    b.add_argument(
+        "--impact-duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="with --impact: simulated seconds per row (default fig5's 6 s)",
+    )
+    b.add_argument(
         "--precision-check",
         default=None,
         metavar="CONFIG",

@@ -19,8 +19,18 @@
   0.56, 0.125 m below it. Contact: bar (contype 2) against pad (conaffinity 2) only, condim
   1 (frictionless: the pan passes only the normal force, like a scale pan on a parallel
   guide; with friction 0.8 the sticking contact is a stiff lateral environment and the
-  paper's force loop chattered sideways, measured here), solref 0.002 s / damping ratio 1
-  (stiff, 20 steps of 1e-4 s).
+  paper's force loop chattered sideways, measured here).
+
+  The pad: a rubber-topped, crowned pan. A capsule of radius 5 mm across the bar (along X):
+  crossed cylinders touch at one point, directly under the bar's centre, with a vertical
+  normal wherever the bar lies across it (the point C of the law is a point; a flat box
+  under the capsule is a line contact that MuJoCo's C engine samples with one or two
+  points, switching between them for single steps at times rounding decides). Its contact
+  solref 0.05 s / damping ratio 1, with priority 1 so the pad's parameters govern the pair
+  (MuJoCo would otherwise average them with the bar's): about 1 mm of deflection at 10 N,
+  a rubber mat's. The previous pad, a flat box with the welds' 0.002 s (steel on steel,
+  0.002 mm at 10 N), is scenes/dual_bar_scale_hard_pad.xml; with it the paper's gains see
+  2.1 N of internal force at the impact (BENCHMARKS.md, "The impact on the scale").
 -->
 <mujoco model="dual_bar_scale">
   <asset>
@@ -40,10 +50,10 @@
       <inertial pos="0 0 0" mass="0.2" diaginertia="0.002 0.002 0.004"/>
       <body name="scale_pad" pos="0 0 0">
         <inertial pos="0 0 0" mass="1e-6" diaginertia="1e-10 1e-10 1e-10"/>
-        <!-- Pad top at 0.55 + 0.01 = 0.56. -->
-        <geom name="scale_pad_geom" type="box" pos="0 0 0.005" size="0.10 0.02 0.005"
-              contype="0" conaffinity="2" condim="1" friction="0.8 0.005 0.0001"
-              solref="0.002 1" solimp="0.95 0.99 0.001" rgba="0.8 0.3 0.2 1"/>
+        <!-- Pad: a capsule across the bar, axis at 0.555, top at 0.55 + 0.01 = 0.56. -->
+        <geom name="scale_pad_geom" type="capsule" fromto="-0.095 0 0.005  0.095 0 0.005" size="0.005"
+              contype="0" conaffinity="2" condim="1" friction="0.8 0.005 0.0001" priority="1"
+              solref="0.05 1" solimp="0.95 0.99 0.001" rgba="0.8 0.3 0.2 1"/>
         <site name="scale_site" pos="0 0 0.01" size="0.01"/>
       </body>
     </body>
