@@ -319,6 +319,29 @@ def tuned_gains_file(name: str) -> pathlib.Path:
     return pathlib.Path(__file__).resolve().parent / "configs" / TUNED_GAINS[name]
 
 
+# Other scenes an experiment may run on (``objimp reproduce NAME --scene SCENE``): fig5's
+# scale before its pad was crowned and made of rubber (scenes/dual_bar_scale.xml says why).
+OTHER_SCENES: dict[str, tuple[str, ...]] = {
+    "fig5": ("dual_bar_scale_hard_pad",),
+    "fig5-slide": ("dual_bar_scale_hard_pad",),
+}
+
+
+def on_scene(exp: Experiment, scene: str) -> Experiment:
+    """``exp`` on ``scene``, its own or one of :data:`OTHER_SCENES`.
+
+    Raises:
+      ObjimpError: any other scene.
+    """
+    if scene == exp.scene:
+        return exp
+    others = OTHER_SCENES.get(exp.name, ())
+    if scene not in others:
+        known = ", ".join((exp.scene, *others))
+        raise ObjimpError(f"--scene: {exp.name} runs on {known}, not {scene!r}")
+    return dataclasses.replace(exp, scene=scene)
+
+
 def force_judged(exp: Experiment) -> Experiment:
     """``exp`` with bounds that judge the force its move commands: a contact experiment
     whose ``force`` was changed (by a config or the API) gets ``bounds.force_cmd`` set to

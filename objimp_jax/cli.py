@@ -35,6 +35,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     names = [args.name] if args.name else list(paper.PAPER)
     for n in names:
         paper.get(n)  # refuse an unknown name before anything runs
+    if args.scene is not None and not args.name:
+        raise ObjimpError("--scene: name one experiment (objimp reproduce fig5 --scene dual_bar_scale_hard_pad)")
+    exps = {n: paper.get(n) if args.scene is None else paper.on_scene(paper.get(n), args.scene) for n in names}
     if args.engine not in reproduce.ENGINES:
         raise ObjimpError(f"unknown engine {args.engine!r}; known: {', '.join(reproduce.ENGINES)}")
     gains: dict[str, Any] = dict.fromkeys(names)
@@ -45,7 +48,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         for n in names:  # refuse gains that do not build before anything runs
             path = paper.tuned_gains_file(n) if args.gains == paper.TUNED else args.gains
             gains[n] = load_gains_file(path)
-            exp = paper.get(n)
+            exp = exps[n]
             try:
                 paper.make_gains(exp, load_scene(exp.scene), **gains[n])
             except ObjimpError as e:
@@ -64,7 +67,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     for n in names:
         t0 = time.perf_counter()
         result = reproduce.run_experiment(
-            n, engine=args.engine, dtype=dtype, coulomb_scale=args.coulomb, gains=gains[n], solver=args.solver
+            exps[n], engine=args.engine, dtype=dtype, coulomb_scale=args.coulomb, gains=gains[n], solver=args.solver
         )
         target = targets[n]
         reproduce.write_outputs(result, target)
@@ -268,6 +271,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="TOML file with a [gains] table (e.g. tuned_gains.toml of objimp tune), or 'tuned': the gains "
         "shipped tuned for the experiment",
+    )
+    r.add_argument(
+        "--scene",
+        default=None,
+        help="with one experiment: another scene it may run on (fig5, fig5-slide: dual_bar_scale_hard_pad, "
+        "the flat stiff pad fig5 ran on before)",
     )
     _solver_argument(r)
     _video_arguments(r, "--video")

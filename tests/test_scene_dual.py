@@ -197,7 +197,11 @@ def test_only_bar_and_pad_can_collide(scale_model):
     for name in ("bar_geom", "scale_pad_geom"):
         assert m.geom(name).condim[0] == 1  # frictionless pan (see dual_bar_scale.xml)
     assert m.geom("bar_geom").type[0] == mujoco.mjtGeom.mjGEOM_CAPSULE
-    assert m.geom("scale_pad_geom").type[0] == mujoco.mjtGeom.mjGEOM_BOX
+    # The crowned pad: a capsule across the bar (one contact point), whose contact
+    # parameters govern the pair (priority), not an average with the bar's.
+    assert m.geom("scale_pad_geom").type[0] == mujoco.mjtGeom.mjGEOM_CAPSULE
+    assert m.geom_priority[m.geom("scale_pad_geom").id] > m.geom_priority[m.geom("bar_geom").id]
+    assert tuple(m.geom("scale_pad_geom").solref) == (0.05, 1.0)
 
 
 def test_bar_starts_clear_of_the_scale(scale_model):
@@ -205,7 +209,7 @@ def test_bar_starts_clear_of_the_scale(scale_model):
     assert data.ncon == 0
     bar_bottom = data.body("bar").xpos[2] - scale_model.geom("bar_geom").size[0]
     pad = data.geom("scale_pad_geom")
-    pad_top = pad.xpos[2] + scale_model.geom("scale_pad_geom").size[2]
+    pad_top = pad.xpos[2] + scale_model.geom("scale_pad_geom").size[0]  # capsule: its radius
     assert 0.10 <= bar_bottom - pad_top <= 0.15
 
 
@@ -230,14 +234,15 @@ def test_scale_force_reads_the_load(scale_model):
     bar_z = m.joint("bar_free").qposadr[0] + 2
     data.qpos[bar_z] -= 0.125  # bar bottom on the pad top
     _simulate(m, data, 0.3)
-    assert data.ncon > 0
+    assert data.ncon == 1  # crossed cylinders: one point
     np.testing.assert_allclose(data.sensor("scale_force").data, [0.0, 0.0, 2 * HALF_WEIGHT], atol=1e-3)
 
 
 def test_mjx_step_matches_c_engine_free_and_in_contact(scale_model):
     """float64 (this test only). At home (welds, friction, no contact) one mjx.step matches
     mj_step to MJX_TOL; at touchdown (welds off, bar 1 mm into the pad) the contact force
-    agrees to 2 %: MJX's capsule-box gives two contacts where the C engine gives one."""
+    agrees to 2 % (the crossed capsules give one contact point on both engines; the rubber
+    pad's force builds up, 1.45 N on the first step)."""
     m = scale_model
     home = _home(m)
     home.ctrl[:] = _holding_ctrl(m, home)
@@ -259,5 +264,5 @@ def test_mjx_step_matches_c_engine_free_and_in_contact(scale_model):
     np.testing.assert_allclose(qpos_home, home.qpos, rtol=0, atol=MJX_TOL)
     np.testing.assert_allclose(sensors_home, home.sensordata, rtol=0, atol=1e-6)
     scale_c = touch.sensor("scale_force").data[2]
-    assert scale_c > 10.0
+    assert scale_c > 1.0
     assert scale_touch == pytest.approx(scale_c, rel=0.02)
