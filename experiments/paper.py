@@ -68,6 +68,15 @@ within the run. ``objimp reproduce --coulomb 1`` runs that case.
 
 Ideal mass (digest §6.4): ``m_d = 1.0 kg`` as quoted by the paper (the real bar has 0.5 kg).
 
+The scale (fig5, fig5-slide). The paper names the environment, a scale, and nothing of
+it; the law's point C is a point. ``scenes/dual_bar_scale.xml`` gives the scale a crowned
+rubber pad: one contact point under the bar, about 1 mm of deflection at 10 N. On the flat
+steel-stiff pad it had before (``dual_bar_scale_hard_pad``: ``--scene``, :data:`OTHER_SCENES`)
+the bar's impact drives 2.1 N of internal force along the bar through the arms' own
+inertia for a few ms, more than the paper's ±1 N "as in experiment 1"; the pad's
+stiffness and the approach speed set that peak, the law's choices hardly move it
+(BENCHMARKS.md, "The impact on the scale").
+
 ALOHA (beyond the paper): ALOHA's two ViperX 300 s holding a 0.4 kg bar by rigid grasps
 (``scenes/aloha_bar.xml``, ``aloha_scale.xml``; ``scenes/README.md``), the arms' model
 computed by MJX from their MJCF. Sized to the arm, bounds stated here and held by
