@@ -90,7 +90,7 @@ def factors() -> list[Factor]:
     """The rows of the table, the nominal world first."""
     S = mujoco.mjtSolver
     return [
-        Factor("nominal (fig5 as shipped)", "-"),
+        Factor("base: fig5 on the hard pad (as it shipped before)", "-"),
         Factor("approach 0.15 m in 6 s (slower at contact)", MODEL, move=dict(T=6.0)),
         Factor("approach 0.15 m in 1.5 s (faster at contact)", MODEL, move=dict(T=1.5)),
         Factor("approach 0.13 m in 3 s (contact near the end)", MODEL, move=dict(dp=(0.0, 0.0, -0.13))),
@@ -182,15 +182,18 @@ def _doc(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def markdown(doc: dict[str, Any]) -> str:
-    """The table as BENCHMARKS.md shows it."""
-    lines = ["| factor (one at a time) | whose | contact at (s) | speed (mm/s) | peak X / Y / Z, whole run (N) "
-             "| settled max (N) | force err (N) |", "| --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    """The table as BENCHMARKS.md shows it ("-": a row whose run ends before its settled
+    window starts)."""
+    lines = ["| factor (one at a time) | whose | contact at (s) | speed then (mm/s) | peak X / Y / Z, whole run (N) "
+             "| settled max (N) | force error (N) |", "| --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
     for r in doc["rows"]:
         x, y, z = r["int_force_max_N"]
+        window = r["t_first_contact_s"] + 1.0 < r.get("duration_s", 6.0)
+        settled = f"{max(r['int_force_settled_max_N']):.3f}" if window else "-"
+        err = f"{r['contact_force_err_max_N']:.3f}" if window else "-"
         lines.append(
-            f"| {r['factor']} | {r['origin']} | {r['t_first_contact_s']:.3f} | {1e3 * r['speed_at_contact_m_s']:.1f} "
-            f"| {x:.3f} / {y:.3f} / {z:.3f} | {max(r['int_force_settled_max_N']):.3f} "
-            f"| {r['contact_force_err_max_N']:.3f} |"
+            f"| {r['factor']} | {r['origin']} | {r['t_first_contact_s']:.3f} | {1e3 * r['speed_at_contact_m_s']:.0f} "
+            f"| {x:.3f} / **{y:.3f}** / {z:.3f} | {settled} | {err} |"
         )
     return "\n".join(lines)
 

@@ -233,7 +233,7 @@ def test_scale_force_reads_the_load(scale_model):
     data.eq_active[:] = 0
     bar_z = m.joint("bar_free").qposadr[0] + 2
     data.qpos[bar_z] -= 0.125  # bar bottom on the pad top
-    _simulate(m, data, 0.3)
+    _simulate(m, data, 0.6)  # the rubber pad: 0.3 s left 3 mN
     assert data.ncon == 1  # crossed cylinders: one point
     np.testing.assert_allclose(data.sensor("scale_force").data, [0.0, 0.0, 2 * HALF_WEIGHT], atol=1e-3)
 

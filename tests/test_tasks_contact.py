@@ -187,3 +187,24 @@ def test_fig5_on_mjx_and_the_c_engine_agree_through_the_contact():
     assert abs(float(m_mjx["contact_force_mean_N"]) - float(m_c["contact_force_mean_N"])) < 1e-4
     # The bar pressed: 10 N on the scale at the end, after a real approach.
     assert abs(b.scale[-1] - 10.0) < 0.02 and b.obj_pos[0, 2] - b.obj_pos[-1, 2] > 0.1
+
+
+# The short fig5's impact on the crowned rubber pad (scenes/dual_bar_scale.xml), float64:
+# the whole run's peak internal force along Y, the impact included, as measured on each
+# engine (BENCHMARKS.md, "The impact on the scale"; on the flat stiff pad it was 7.29 N).
+# The tolerance is a few times the spread measured: MJX against the C engine 7e-5 N, the
+# C engine with the scale's damping changed by one part in a million 1.2e-7 N.
+IMPACT_PEAK_Y = {"mjx": 0.46589, "c": 0.46596}
+IMPACT_TOL = 3e-4
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("dual_bar_scale")
+def test_short_fig5_impact_peak_is_what_the_crowned_pad_measures():
+    import shared
+
+    for engine in ("mjx", "c"):
+        m = shared.run("fig5", engine)["metrics"]
+        peak = np.asarray(m["int_force_max_N"])
+        assert abs(float(peak[1]) - IMPACT_PEAK_Y[engine]) < IMPACT_TOL, (engine, peak)
+        assert float(peak.max()) == float(peak[1])  # the squeeze along the bar is the largest
