@@ -130,7 +130,9 @@ def base_experiment(duration: float | None = None) -> paper.Experiment:
 def run_factor(f: Factor, base: paper.Experiment | None = None, dtype: Any = jnp.float64) -> dict[str, Any]:
     """One fig5 (``base``: :func:`base_experiment`) on the C engine with ``f`` applied."""
     exp = base or base_experiment()
-    exp = dataclasses.replace(exp, scene=f.scene or exp.scene, move={**exp.move, **(f.move or {})}, gains={**exp.gains, **(f.gains or {})})
+    exp = dataclasses.replace(
+        exp, scene=f.scene or exp.scene, move={**exp.move, **(f.move or {})}, gains={**exp.gains, **(f.gains or {})}
+    )
     scene = load_scene(exp.scene, coulomb_scale=exp.coulomb_scale)
     if f.model is not None:
         f.model(scene.model)
@@ -169,16 +171,22 @@ def impact_table(
     for f in [by_name[n] for n in names] if names else factors():
         rows.append(run_factor(f, base))
         r = rows[-1]
-        log(f"impact: {f.name}: peak Y {r['int_force_max_N'][1]:.3f} N (max {max(r['int_force_max_N']):.3f}), "
-            f"settled {max(r['int_force_settled_max_N']):.3f} N, force err {r['contact_force_err_max_N']:.3f} N")  # fmt: skip
+        y, top, settled = r["int_force_max_N"][1], max(r["int_force_max_N"]), max(r["int_force_settled_max_N"])
+        log(f"impact: {f.name}: peak Y {y:.3f} N (max {top:.3f}), settled {settled:.3f} N, "
+            f"force err {r['contact_force_err_max_N']:.3f} N")  # fmt: skip
         if out is not None:
             write(_doc(rows), out)
     return _doc(rows)
 
 
 def _doc(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    return {"what": "fig5 nominal world, C engine, float64: the impact's internal-force peak against each factor",
-            "machine": {"cpu": cpu_model(), "platform": platform.platform()}, "versions": versions(), "date": time.strftime("%Y-%m-%d"), "rows": rows}  # fmt: skip
+    return {
+        "what": "fig5 nominal world, C engine, float64: the impact's internal-force peak against each factor",
+        "machine": {"cpu": cpu_model(), "platform": platform.platform()},
+        "versions": versions(),
+        "date": time.strftime("%Y-%m-%d"),
+        "rows": rows,
+    }
 
 
 def markdown(doc: dict[str, Any]) -> str:

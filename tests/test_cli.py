@@ -16,6 +16,12 @@ from objimp_jax.plant import load_scene
         (["reproduce", "fig4", "--out", "OUT", "--engine", "bullet"], "unknown engine 'bullet'"),
         (["reproduce", "fig4", "--out", "OUT", "--coulomb", "-1"], "coulomb_scale must be a non-negative number"),
         (["reproduce", "fig4", "--out", "OUT", "--coulomb", "nan"], "coulomb_scale must be a non-negative number"),
+        (["reproduce", "--out", "OUT", "--scene", "dual_bar_scale_hard_pad"], "--scene: name one experiment"),
+        (
+            ["reproduce", "fig5", "--out", "OUT", "--scene", "dual_bar"],
+            "fig5 runs on dual_bar_scale, dual_bar_scale_hard_pad",
+        ),
+        (["bench", "--impact", "--impact-duration", "0"], "--impact-duration: expected a positive number"),
     ],
 )
 def test_user_mistakes_are_one_line_errors(argv, needle, capsys, tmp_path):
