@@ -84,29 +84,35 @@ def test_a_dead_peer_ends_the_run_in_one_line_after_the_timeout(tmp_path, monkey
     """Process 0 of two, whose peer never writes its chunk (a process that died): after
     ``OBJIMP_PEER_TIMEOUT_S``, but not before five times its own slowest chunk, the run
     stops with one line that names the missing chunk; its own chunk is kept, and a rerun
-    once the peer's chunk is there resumes from both."""
-    import time
-
+    once the peer's chunk is there resumes from both. On a clock of the test's (its own
+    chunk takes 0.1 s of it, each poll moves it by the poll period): no wall time is read."""
     from objimp_jax.errors import ObjimpError
 
     monkeypatch.setenv("OBJIMP_PEER_TIMEOUT_S", "0.2")
     monkeypatch.setattr(batched, "WAIT_POLL_S", 0.02)
+    clock = {"t": 0.0}
+
+    def sleep(s):
+        clock["t"] += s
+
+    monkeypatch.setattr(batched.time, "perf_counter", lambda: clock["t"])
+    monkeypatch.setattr(batched.time, "sleep", sleep)
     (tmp_path / "chunks").mkdir()
     ran = []
 
     def run_chunk(idx):
         ran.append(idx.tolist())
-        time.sleep(0.1)  # the slowest own chunk: the wait is at least 5 times this
+        clock["t"] += 0.1  # the slowest own chunk: the wait is at least 5 times this
         return {"x": idx.astype(float) ** 2}
 
-    t0 = time.perf_counter()
     with pytest.raises(ObjimpError) as e:
         batched.run_chunks(tmp_path, 4, 2, run_chunk, "montecarlo", share=[0])
-    waited = time.perf_counter() - t0 - 0.1
+    waited = clock["t"] - 0.1
     msg = str(e.value)
     assert "\n" not in msg and msg.startswith("montecarlo: no complete chunk_00001.npz from process ")
     assert msg.endswith("a peer process has stopped; rerun to resume")
-    assert ran == [[0, 1]] and 5 * 0.1 <= waited < 5.0
+    # given up at the first poll past 5 × 0.1 s (the timeout, 0.2 s, is shorter)
+    assert ran == [[0, 1]] and 5 * 0.1 < waited <= 5 * 0.1 + 0.02 + 1e-9
     assert (tmp_path / "chunks" / "chunk_00000.npz").exists()
     # The peer's chunk appears (a rerun of it): the run completes, running nothing again.
     batched.save_chunk(tmp_path / "chunks" / "chunk_00001.npz", np.array([2, 3]), {"x": np.array([4.0, 9.0])})
