@@ -312,7 +312,13 @@ def test_runner_speeds_and_refusals(tmp_path, capsys):
     assert cli.main(["baselines", "--out", str(out), "--controllers", "law", "pid"]) == 2
     err = capsys.readouterr().err.strip()
     assert "unknown controller 'pid'" in err and "\n" not in err and not out.exists()
-    assert cli.main(["baselines", "--out", str(out), "--quick", "--device", "gpu"]) == 2
+    # --quick with --device gpu: refused by the options' check, whether or not a GPU is there
+    # (cli.main would first configure JAX for the GPU, or refuse a machine without one).
+    from objimp_jax.errors import ObjimpError
+
+    with pytest.raises(ObjimpError, match=r"^--quick is the CPU path"):
+        run.check_args(cli.build_parser().parse_args(["baselines", "--out", str(out), "--quick", "--device", "gpu"]))
+    assert not out.exists()
 
 
 def test_merge_adds_another_runs_cells_and_the_table_names_their_run(tmp_path):
