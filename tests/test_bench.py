@@ -16,6 +16,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.slow  # objimp bench --quick in a subprocess
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 

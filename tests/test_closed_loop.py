@@ -17,7 +17,7 @@ import shared
 from objimp_jax import metrics, plant, rollout
 from objimp_jax.experiments import paper, reproduce
 
-pytestmark = pytest.mark.xdist_group("dual_bar")
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("dual_bar")]
 
 AGREE, HELD = shared.FIG4_AGREE, shared.FIG4_HELD
 

@@ -12,6 +12,8 @@ from mujoco import mjx
 from objimp_jax import rollout, solvers
 from objimp_jax.plant import load_scene
 
+pytestmark = pytest.mark.slow  # mjx.step and rollout.step compiled
+
 
 @pytest.fixture(scope="module")
 def held_bar():

@@ -234,6 +234,7 @@ def test_scale_force_reads_the_load(scale_model):
     np.testing.assert_allclose(data.sensor("scale_force").data, [0.0, 0.0, 2 * HALF_WEIGHT], atol=1e-3)
 
 
+@pytest.mark.slow
 def test_mjx_step_matches_c_engine_free_and_in_contact(scale_model):
     """float64 (this test only). At home (welds, friction, no contact) one mjx.step matches
     mj_step to MJX_TOL; at touchdown (welds off, bar 1 mm into the pad) the contact force

@@ -170,6 +170,7 @@ def test_ft_sensor_reads_zero_when_static_and_unloaded(model, configs):
         assert np.abs(data.sensordata[torque_adr : torque_adr + 3]).max() < 1e-5
 
 
+@pytest.mark.slow
 def test_mjx_step_matches_c_engine(model):
     """One mjx.step against one mujoco.mj_step, float64 (enabled for this test only)."""
     rng = np.random.default_rng(SEED)
