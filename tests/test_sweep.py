@@ -5,8 +5,14 @@ with latency."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import json
+import os
+import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -86,13 +92,29 @@ def test_sweep_resumes_and_refuses_a_changed_config(swept):
 
 @pytest.fixture(scope="module")
 def mc_run(tmp_path_factory):
+    """``objimp montecarlo`` on the tiny config, through the command line's ``main``:
+    the parsed config, the folder, ``summary.json`` and what the command printed."""
+    from objimp_jax import cli
+
     cfg = config.parse_montecarlo(config.tomllib.loads(MC))
-    out = tmp_path_factory.mktemp("mc") / "a"
-    return cfg, out, montecarlo.run_montecarlo(cfg, out)
+    root = tmp_path_factory.mktemp("mc")
+    (root / "mc.toml").write_text(MC)
+    out = root / "a"
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert cli.main(["montecarlo", str(root / "mc.toml"), "--out", str(out)]) == 0
+    return cfg, out, json.loads((out / "summary.json").read_text()), printed.getvalue()
 
 
 def test_montecarlo_summary_and_determinism(mc_run, tmp_path):
-    cfg, out_a, a = mc_run
+    cfg, out_a, a, printed = mc_run
+    # The command's line: its pass rate, interval, world and divergence counts are the summary's.
+    m = re.fullmatch(
+        r"montecarlo: pass rate (\S+) \(95 % CI (\S+)-(\S+)\) over (\d+) worlds, (\d+) diverged .* -> (.+)\n", printed
+    )
+    assert m is not None, printed
+    lo, hi = a["pass_rate_ci"]
+    assert m.groups() == (f"{a['pass_rate']:.3f}", f"{lo:.3f}", f"{hi:.3f}", "3", str(a["n_diverged"]), str(out_a))
     rows = _rows(out_a / "results.csv")
     assert len(rows) == 3 and len({r["object_mass_scale"] for r in rows}) == 3
     # The summary counts the table's rows: a world passes where every bound holds and it
@@ -125,7 +147,7 @@ def test_replay_is_its_monte_carlo_world(mc_run, tmp_path, capsys):
     world's plant, noise and key) and reads the metrics the batched run gave it."""
     from objimp_jax import cli
 
-    _, out_a, _ = mc_run
+    _, out_a, _, _ = mc_run
     worst = json.loads((out_a / "worst_1.json").read_text())
     row = _rows(out_a / "results.csv")[worst["world"]]
     out = tmp_path / "replay"
@@ -145,6 +167,21 @@ def test_replay_is_its_monte_carlo_world(mc_run, tmp_path, capsys):
     info = json.loads((out / "replay.json").read_text())
     assert info["world"] == worst["world"] and info["parameters"] == worst["parameters"]
     assert capsys.readouterr().out.startswith("replay: ")
+    # A fresh process replays the same world to the same metrics (the replay program from
+    # the session's program cache, OBJIMP_CACHE_DIR, inherited): the worst file alone
+    # carries all the world needs.
+    fresh = tmp_path / "fresh"
+    r = subprocess.run(
+        [sys.executable, "-m", "objimp_jax.cli", "replay", str(out_a / "worst_1.json"), "--out", str(fresh)],
+        capture_output=True, text=True, env=os.environ.copy(), timeout=300,
+    )  # fmt: skip
+    assert r.returncode == 0 and r.stdout.startswith("replay: "), r.stderr[-2000:]
+    again = json.loads((fresh / "metrics.json").read_text())
+    got2 = batched.flat_columns({k: np.asarray([v]) for k, v in again["metrics"].items()})
+    for k, v in worst["metrics"].items():
+        if k != "pass" and not isinstance(v, bool):
+            assert abs(float(got2[k][0]) - v) <= _rounding(k, v), k
+    assert again["pass"] == worst["metrics"]["pass"]
 
 
 def test_a_static_axis_runs_in_groups_on_the_shared_compilation(swept, tmp_path):
