@@ -355,3 +355,45 @@ def test_merge_adds_another_runs_cells_and_the_table_names_their_run(tmp_path):
     assert "MuJoCo C engine" in report.describe(h_cpu["settings"]) and "256" in report.describe(h_gpu["settings"])
     with pytest.raises(params.ObjimpError, match=r"no readable results\.json"):
         run._merge(tmp_path / "missing", {}, {})
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("dual_bar")
+def test_objimp_baselines_end_to_end_on_the_quick_fig4(tmp_path, capsys):
+    """``objimp baselines --quick`` through the command line's ``main``: fig4 at 1x, the law
+    with Q = I and with Q = diag(1, 3), one Monte Carlo world. A cell per controller with
+    the run's settings, the table and the plot; the law's nominal world is the quick fig4
+    itself (``api.run`` on the C engine, the reproductions' path) to round-off."""
+    import json
+
+    import objimp_jax as oj
+    from objimp_jax.experiments import montecarlo
+    from objimp_jax.experiments.baselines import run
+
+    out = tmp_path / "bl"
+    argv = ["baselines", "--out", str(out), "--quick", "--experiments", "fig4", "--speeds", "1", "--worlds", "1",
+            "--controllers", "law", "law_q_nonuniform"]  # fmt: skip
+    assert cli.main(argv) == 0
+    doc = json.loads((out / "results.json").read_text())
+    assert set(doc["cells"]) == {"fig4_1x_law", "fig4_1x_law_q_nonuniform"}
+    settings = {"device": "cpu", "quick": True, "worlds": 1, "seed": 0, "precision": "float64"}
+    for name, cell in doc["cells"].items():
+        assert cell["settings"] == settings and cell["experiment"] == "fig4" and cell["speed"] == 1, name
+        assert not cell["nominal_diverged"], name
+        mc = cell["mc"]
+        assert mc["n_worlds"] == 1 and mc["n_pass"] <= min(mc["n_pass_per_bound"].values()), name
+        assert mc["pass_rate_ci"] == list(montecarlo.wilson(mc["n_pass"], 1)), name
+    law, q = doc["cells"]["fig4_1x_law"], doc["cells"]["fig4_1x_law_q_nonuniform"]
+    ref = oj.run(run.scaled_experiment("fig4", 1, quick=True), engine="c")["metrics"]
+    # two paths of one float64 C-engine world: equal to rounding (tests/test_sweep.py's _rounding)
+    assert law["pos_err_max_mm"] == pytest.approx(1e3 * np.max(ref["pos_err_max_m"]), abs=6e-7)
+    assert law["int_force_max_N"] == pytest.approx(np.max(ref["int_force_max_N"]), abs=1.5e-6)
+    assert law["int_moment_max_Nm"] == pytest.approx(np.max(ref["int_moment_max_Nm"]), abs=1.5e-6)
+    assert law["nominal_pass"]
+    # Q reached the loop: the weighted split's uneven part is internal force to the metric's
+    # unweighted projector (measured 1.20 N against the law's 0.10 N), so the paper's bound fails.
+    assert q["int_force_max_N"] > 5 * law["int_force_max_N"] and not q["nominal_pass"]
+    table = (out / "RESULTS.md").read_text()
+    for label in ("this law (Q = I)", "this law, Q = diag(1, 3) per arm"):
+        assert f"| fig4 | 1x | {label} |" in table
+    assert (out / "baselines.png").stat().st_size > 1000
