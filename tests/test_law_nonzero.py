@@ -93,9 +93,10 @@ def test_weighted_split_holds_with_the_internal_pi_on():
     want[[7, 8, 9]] = [-3.0, mg - f1z, T * q1 / (q1 + q2)]
     assert f1z > 0.7 * mg  # far from the equal split (measured 0.76 mg)
     # measured after 1.5 s: 4.8e-7 N from the closed form, the bar 7.5e-10 m from its command
+    # and 1.1e-7 (m/s, rad/s) in its twist
     np.testing.assert_allclose(np.asarray(f_meas), want, atol=2e-6)
     np.testing.assert_allclose(np.asarray(p), [0.0, 0.0, 1.0], atol=4e-9)
-    np.testing.assert_allclose(np.asarray(V), 0.0, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(V), 0.0, atol=4e-7)
 
 
 # --- the ideal inertia I_d off its principal axes and the ideal mass m_d ≠ 1 ----------------
