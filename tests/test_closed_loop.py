@@ -153,20 +153,32 @@ def test_run_c_compiles_once_per_layout():
         np.testing.assert_array_equal(np.asarray(r.records.obj_pos), np.asarray(first.records.obj_pos))
 
 
-# float32 against float64 on the production path (the README's batch, tests/shared.py):
-# the largest difference measured per metric over both worlds and over two compile settings
-# of XLA (the tests' with and without its older CPU emitters: 3.7e-6 and 4.7e-6 m, 0.61 and
-# 0.54 N, 0.045 and 0.043 N m, 1.6e-6 and 7.7e-7 rad), with a quarter more as the tolerance
-# (tests/README.md). The internal force is where float32 loses most: its PI acts on wrist
-# readings whose rounding the closed loop amplifies (issue 14 measured the same).
-F32_GAP = {"pos_err_max_m": 4.7e-6, "int_force_max_N": 0.61, "int_moment_max_Nm": 0.045, "rot_err_max_rad": 1.6e-6}
+# float32 against float64 on the production path (the README's batch, tests/shared.py), per
+# metric and per axis (x, y, z; rot_err is one number): the largest difference measured over
+# both worlds and two compile settings of XLA (the tests' and XLA's defaults, MuJoCo 4.1.0;
+# 2026-12-18), or the figure measured before over the tests' settings with and without XLA's
+# older CPU emitters where that was larger (4.7e-6 m, 0.61 N, 0.045 N m, 1.6e-6 rad, each on
+# the axis that carried it), with a quarter more as the tolerance (tests/README.md). float32
+# loses most along the bar (Y), where the internal-force PI acts on wrist readings whose
+# rounding the closed loop amplifies: the precision check's held bar
+# (benchmarks/results/2026-12-15_precision-check_cpu.json) reads 0.14 N step to step and up
+# to 0.46 N from float64 on its largest axis, 0.024 N on its smallest. The other axes lose
+# 8 to 40 times less, and are held to their own figures.
+F32_GAP = {
+    "pos_err_max_m": (1.5e-6, 4.7e-6, 9.1e-7),
+    "int_force_max_N": (0.015, 0.61, 0.081),
+    "int_moment_max_Nm": (0.045, 0.0039, 0.010),
+    "rot_err_max_rad": 1.6e-6,
+}
 
 
 def test_float32_production_path_agrees_with_float64_within_its_measured_gap():
     b32, b64 = shared.batch("float32"), shared.batch("float64")
     assert b32["pos_err_max_m"].dtype == np.float32 and b64["pos_err_max_m"].dtype == np.float64
     for k, gap in F32_GAP.items():
-        np.testing.assert_allclose(b32[k], b64[k], rtol=0, atol=1.25 * gap, err_msg=k)
+        diff = np.abs(np.asarray(b32[k], float) - b64[k])  # (worlds, 3) or (worlds,)
+        assert diff.shape[-1:] == np.shape(gap) or np.ndim(gap) == 0, k
+        assert np.all(diff <= 1.25 * np.asarray(gap)), (k, diff.tolist())
     for k in ("pass", "pass_pos_err", "pass_int_force", "pass_int_moment", "diverged"):
         np.testing.assert_array_equal(b32[k], b64[k], err_msg=k)
     # The gap is float32's: the same batch in float64 repeats to the last bit.
