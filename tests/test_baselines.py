@@ -361,28 +361,25 @@ def test_merge_adds_another_runs_cells_and_the_table_names_their_run(tmp_path):
 @pytest.mark.xdist_group("dual_bar")
 def test_objimp_baselines_end_to_end_on_the_quick_fig4(tmp_path, capsys):
     """``objimp baselines --quick`` through the command line's ``main``: fig4 at 1x, the law
-    with Q = I and with Q = diag(1, 3), one Monte Carlo world. A cell per controller with
-    the run's settings, the table and the plot; the law's nominal world is the quick fig4
-    itself (``api.run`` on the C engine, the reproductions' path) to round-off."""
+    with Q = I and with Q = diag(1, 3), the nominal worlds only (Monte Carlo worlds cost a
+    C-engine run each; ``test_sweep.py`` runs ``objimp montecarlo``). A cell per controller
+    with the run's settings, the table and the plot; the law's nominal world is the quick
+    fig4 itself (``api.run`` on the C engine, the reproductions' path) to round-off."""
     import json
 
     import objimp_jax as oj
-    from objimp_jax.experiments import montecarlo
     from objimp_jax.experiments.baselines import run
 
     out = tmp_path / "bl"
-    argv = ["baselines", "--out", str(out), "--quick", "--experiments", "fig4", "--speeds", "1", "--worlds", "1",
+    argv = ["baselines", "--out", str(out), "--quick", "--experiments", "fig4", "--speeds", "1", "--worlds", "0",
             "--controllers", "law", "law_q_nonuniform"]  # fmt: skip
     assert cli.main(argv) == 0
     doc = json.loads((out / "results.json").read_text())
     assert set(doc["cells"]) == {"fig4_1x_law", "fig4_1x_law_q_nonuniform"}
-    settings = {"device": "cpu", "quick": True, "worlds": 1, "seed": 0, "precision": "float64"}
+    settings = {"device": "cpu", "quick": True, "worlds": 0, "seed": 0, "precision": "float64"}
     for name, cell in doc["cells"].items():
         assert cell["settings"] == settings and cell["experiment"] == "fig4" and cell["speed"] == 1, name
-        assert not cell["nominal_diverged"], name
-        mc = cell["mc"]
-        assert mc["n_worlds"] == 1 and mc["n_pass"] <= min(mc["n_pass_per_bound"].values()), name
-        assert mc["pass_rate_ci"] == list(montecarlo.wilson(mc["n_pass"], 1)), name
+        assert not cell["nominal_diverged"] and "mc" not in cell, name
     law, q = doc["cells"]["fig4_1x_law"], doc["cells"]["fig4_1x_law_q_nonuniform"]
     ref = oj.run(run.scaled_experiment("fig4", 1, quick=True), engine="c")["metrics"]
     # two paths of one float64 C-engine world: equal to rounding (tests/test_sweep.py's _rounding)
