@@ -21,6 +21,8 @@ import time
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # objimp bench --quick in a subprocess
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PARTS = ("bench", "montecarlo", "sweep", "tune")
 
