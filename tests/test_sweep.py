@@ -167,13 +167,14 @@ def test_replay_is_its_monte_carlo_world(mc_run, tmp_path, capsys):
     info = json.loads((out / "replay.json").read_text())
     assert info["world"] == worst["world"] and info["parameters"] == worst["parameters"]
     assert capsys.readouterr().out.startswith("replay: ")
-    # A fresh process replays the same world to the same metrics (the replay program from
-    # the session's program cache, OBJIMP_CACHE_DIR, inherited): the worst file alone
-    # carries all the world needs.
+    # A fresh process, with a program cache of its own (it compiles the replay itself),
+    # replays the same world to the same metrics: the worst file alone carries all the
+    # world needs.
     fresh = tmp_path / "fresh"
+    env = {**os.environ, "OBJIMP_CACHE_DIR": str(tmp_path / "cache")}
     r = subprocess.run(
         [sys.executable, "-m", "objimp_jax.cli", "replay", str(out_a / "worst_1.json"), "--out", str(fresh)],
-        capture_output=True, text=True, env=os.environ.copy(), timeout=300,
+        capture_output=True, text=True, env=env, timeout=600,
     )  # fmt: skip
     assert r.returncode == 0 and r.stdout.startswith("replay: "), r.stderr[-2000:]
     again = json.loads((fresh / "metrics.json").read_text())
