@@ -141,13 +141,6 @@ def device_name(dev: Any) -> str:
     return cpu_model() if dev.platform == "cpu" else str(dev.device_kind)
 
 
-def versions() -> dict[str, str]:
-    """Versions of Python and of the packages a result depends on."""
-    from objimp_jax import backends
-
-    return backends.versions()
-
-
 def log(msg: str) -> None:
     """Print a progress line at once."""
     print(msg, flush=True)

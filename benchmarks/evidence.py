@@ -42,8 +42,8 @@ from typing import Any, ClassVar
 import jax
 import numpy as np
 
-from objimp_jax import outputs
-from objimp_jax.bench.common import device_name, log, now, versions
+from objimp_jax import backends, outputs
+from objimp_jax.bench.common import device_name, log, now
 from objimp_jax.errors import ObjimpError
 
 PARTS = ("bench", "montecarlo", "sweep", "tune")
@@ -228,10 +228,7 @@ def part_montecarlo(ctx: dict[str, Any]) -> dict[str, Any]:
     from objimp_jax.experiments import batched, config, montecarlo
 
     cfg = config.parse_montecarlo(raw_config("montecarlo", ctx["rehearsal"]), CONFIGS["montecarlo"])
-    t0 = now()
-    with batched.time_limit(ctx["deadline"]):
-        job = montecarlo.run_montecarlo(cfg, ctx["out"] / "montecarlo")
-    doc = _job_doc(job, cfg.n_worlds, job["physics_steps"], job["timings"], now() - t0)
+    job, doc = _run_job(ctx, montecarlo.run_montecarlo, cfg, "montecarlo", cfg.n_worlds, lambda j: j["physics_steps"])
     doc["finished_s_after_command_start"] = now() - ctx["t0"]
     doc["pass_rate"], doc["n_diverged"] = job["pass_rate"], job["n_diverged"]
     with batched.precision(cfg.common.precision) as dtype:  # the second compile: a fresh program object
@@ -254,20 +251,31 @@ def part_montecarlo(ctx: dict[str, Any]) -> dict[str, Any]:
 
 def part_sweep(ctx: dict[str, Any]) -> dict[str, Any]:
     """``objimp sweep sweep_gpu.toml`` into ``DIR/sweep``."""
-    from objimp_jax.experiments import batched, config, sweep
+    from objimp_jax.experiments import config, sweep
 
     where = CONFIGS["sweep"]
     cfg = config.parse_sweep(raw_config("sweep", ctx["rehearsal"]), where, config_path(where).parent)
-    t0 = now()
-    with batched.time_limit(ctx["deadline"]):
-        job = sweep.run_sweep(cfg, ctx["out"] / "sweep")
-    doc = _job_doc(job, job["n_configurations"], max(job["physics_steps"]), job["timings"], now() - t0)
+    job, doc = _run_job(ctx, sweep.run_sweep, cfg, "sweep", None, lambda j: max(j["physics_steps"]))
     doc["n_pass"] = job["n_pass"]
     doc["summary"] = (
         f"{job['n_configurations']} configurations in {doc['wall_s']:.1f} s, {job['n_pass']} pass, "
         f"{doc['env_steps_per_s']:.3g} env-steps/s; compile {doc['compile_s']:.1f} s"
     )
     return doc
+
+
+def _run_job(
+    ctx: dict[str, Any], run: Callable, cfg: Any, folder: str, n: int | None, steps_of: Callable
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """A chunked job ``run(cfg, DIR/folder)``, stopped between chunks at the budget's end, and
+    its part's numbers (:func:`_job_doc`; ``n`` worlds, else the job's configurations)."""
+    from objimp_jax.experiments import batched
+
+    t0 = now()
+    with batched.time_limit(ctx["deadline"]):
+        job = run(cfg, ctx["out"] / folder)
+    n = job["n_configurations"] if n is None else n
+    return job, _job_doc(job, n, steps_of(job), job["timings"], now() - t0)
 
 
 def _job_doc(job: dict[str, Any], n: int, steps: int, timings: dict[str, Any], wall_s: float) -> dict[str, Any]:
@@ -458,7 +466,7 @@ def run_evidence(
         "device": device_name(dev),
         "platform": dev.platform,
         "device_count": jax.device_count(),
-        "versions": versions(),
+        "versions": backends.versions(),
         "commit": commit(),
         "rehearsal": rehearsal,
         "budget_s": budget,

@@ -24,8 +24,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from objimp_jax import metrics, rollout
-from objimp_jax.bench.common import cpu_model, log, now, versions
+from objimp_jax import backends, metrics, rollout
+from objimp_jax.bench.common import cpu_model, log, now
 from objimp_jax.experiments import paper
 from objimp_jax.plant import load_scene
 
@@ -183,7 +183,7 @@ def _doc(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return {
         "what": "fig5 nominal world, C engine, float64: the impact's internal-force peak against each factor",
         "machine": {"cpu": cpu_model(), "platform": platform.platform()},
-        "versions": versions(),
+        "versions": backends.versions(),
         "date": time.strftime("%Y-%m-%d"),
         "rows": rows,
     }

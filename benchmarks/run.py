@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from objimp_jax import programs, rollout
+from objimp_jax import backends, programs, rollout
 from objimp_jax.bench.c_engine import CEngineBench
 from objimp_jax.bench.common import (
     EXPERIMENT,
@@ -27,7 +27,6 @@ from objimp_jax.bench.common import (
     log,
     make_setup,
     now,
-    versions,
     windows_for,
 )
 from objimp_jax.bench.gradient import GradientBench
@@ -177,7 +176,7 @@ def run(
         "sections": list(secs),
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "mjx_compiler_options": dict(COMPILER_OPTIONS),
-        "versions": versions(),
+        "versions": backends.versions(),
         "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "host_cpu": cpu_model(),
         "cpu_threads": os.cpu_count(),
@@ -390,7 +389,7 @@ def main_from_args(args: argparse.Namespace) -> int:
             "device": device_name(jax.devices()[0]),
             "platform": jax.devices()[0].platform,
             "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
-            "versions": versions(),
+            "versions": backends.versions(),
             **precision_check(args.precision_check),
         }
         write_json(pathlib.Path(args.out) if args.out else None, doc)
@@ -418,7 +417,7 @@ def main_from_args(args: argparse.Namespace) -> int:
             "device": device_name(jax.devices()[0]),
             "platform": jax.devices()[0].platform,
             "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
-            "versions": versions(),
+            "versions": backends.versions(),
             **solver_check(
                 out,
                 names,
