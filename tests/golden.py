@@ -158,21 +158,10 @@ def unstable(value: Any, spread: Any) -> list[int]:
 
 def versions() -> dict[str, str]:
     """The versions and the CPU this process measures with."""
-    import platform
-    from importlib import metadata
+    from objimp_jax import backends
+    from objimp_jax.bench.common import cpu_model
 
-    out = {p: metadata.version(p) for p in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy")}
-    out["python"] = platform.python_version()
-    cpu = next((x.split(":", 1)[1].strip() for x in _cpuinfo() if x.startswith("model name")), platform.machine())
-    out["cpu"] = cpu
-    return out
-
-
-def _cpuinfo() -> list[str]:
-    try:
-        return pathlib.Path("/proc/cpuinfo").read_text().splitlines()
-    except OSError:
-        return []
+    return {**backends.versions(), "cpu": cpu_model()}
 
 
 def _measure_in_subprocess(cases: list[tuple[str, str]], xla: str, python: str = sys.executable) -> dict[str, Any]:
@@ -191,10 +180,17 @@ def _measure_in_subprocess(cases: list[tuple[str, str]], xla: str, python: str =
     return json.loads(line.removeprefix("GOLDEN "))
 
 
-def _set_spread(entry: dict[str, Any], k: str, spread: Any) -> None:
-    v = entry["metrics"][k]
-    entry["tolerance"][k] = tolerance(v, spread)
-    if bad := unstable(v, spread):
+def _settle(entry: dict[str, Any], k: str) -> None:
+    """Metric ``k``'s tolerance and unstable components from its recorded spread: a flag
+    that flipped in any run is unstable; a number's spread is its runs' and repeats' largest."""
+    v, spread = entry["metrics"][k], entry["spread"][k]
+    if isinstance(v, bool):
+        bad = [0] if any(spread["flips"]) else []
+    else:
+        s = largest(*spread["runs"], spread["repeat"])
+        entry["tolerance"][k] = tolerance(v, s)
+        bad = unstable(v, s)
+    if bad:
         entry["unstable"][k] = bad
     else:
         entry["unstable"].pop(k, None)
@@ -211,13 +207,8 @@ def fold(path: pathlib.Path, measured_on: dict[str, str]) -> int:
             continue
         diff = difference(entry["metrics"], other["cases"][cid]["metrics"])
         for k, v in entry["metrics"].items():
-            entry["spread"][k].setdefault("runs" if not isinstance(v, bool) else "flips", []).append(diff[k])
-            if isinstance(v, bool):
-                if diff[k]:
-                    entry["unstable"][k] = [0]
-                continue
-            runs = entry["spread"][k]["runs"]
-            _set_spread(entry, k, largest(*runs, entry["spread"][k]["repeat"]))
+            entry["spread"][k]["flips" if isinstance(v, bool) else "runs"].append(diff[k])
+            _settle(entry, k)
         entry["versions"].append(measured_on)
         print(f"{cid}: unstable {entry['unstable'] or 'none'}")
     GOLDEN.write_text(json.dumps(doc, indent=1) + "\n")
@@ -244,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     groups: dict[str, list[tuple[str, str]]] = {}
     for c in cases:
         groups.setdefault(group(c[0]).split("_")[0] if c[0].startswith("tri-") else group(c[0]), []).append(c)
-    runs = [("fast", sys.executable), ("default", sys.executable), *(("fast", py) for py in args.python)]
+    runs = [*((xla, sys.executable) for xla in XLA), *((XLA[0], py) for py in args.python)]
     with concurrent.futures.ThreadPoolExecutor(2) as pool:
         jobs = {(i, g): pool.submit(_measure_in_subprocess, cs, xla, py) for i, (xla, py) in enumerate(runs)
                 for g, cs in groups.items()}  # fmt: skip
@@ -270,13 +261,10 @@ def main(argv: list[str] | None = None) -> int:
         for k, v in t["metrics"].items():
             if isinstance(v, bool):
                 entry["spread"][k] = {"flips": [o[k] for o in others]}
-                if any(o[k] for o in others):
-                    entry["unstable"][k] = [0]
-                continue
-            repeats = [r[k] for r in (t["repeat"], *(m[cid]["repeat"] for m in measured[1:])) if r is not None]
-            spread = largest(*(o[k] for o in others), *repeats)
-            entry["spread"][k] = {"runs": [o[k] for o in others], "repeat": largest(*repeats) if repeats else None}
-            _set_spread(entry, k, spread)
+            else:
+                repeats = [r[k] for r in (t["repeat"], *(m[cid]["repeat"] for m in measured[1:])) if r is not None]
+                entry["spread"][k] = {"runs": [o[k] for o in others], "repeat": largest(*repeats) if repeats else None}
+            _settle(entry, k)
         doc["cases"][cid] = entry
         flips = sorted({k for o in others for k, v in o.items() if isinstance(v, bool) and v})
         print(f"{cid}: unstable {entry['unstable'] or 'none'}" + (f"; flags that differ: {flips}" if flips else ""))
