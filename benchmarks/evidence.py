@@ -304,14 +304,14 @@ def _job_doc(job: dict[str, Any], n: int, steps: int, timings: dict[str, Any], w
 
 def part_tune(ctx: dict[str, Any]) -> dict[str, Any]:
     """``objimp tune tune_fig4_gpu.toml`` into ``DIR/tune``, checkpointed after every
-    gradient iteration in ``DIR/tune_checkpoint.npz``, stopped at the budget."""
+    gradient iteration in ``DIR/tune_checkpoint/``, stopped at the budget."""
     from objimp_jax.tuning import config, tune
 
     cfg = config.parse_tune(raw_config("tune", ctx["rehearsal"]), CONFIGS["tune"])
-    ck = ctx["out"] / "tune_checkpoint.npz"
+    ck = ctx["out"] / "tune_checkpoint"
     before = 0
-    if ck.exists():
-        with np.load(ck) as z:
+    if (ck / "gradient.npz").exists():
+        with np.load(ck / "gradient.npz") as z:
             before = int(z["next_iteration"])
     t0 = now()
     job = tune.run_tune(cfg, ctx["out"] / "tune", checkpoint=ck, deadline=ctx["deadline"])

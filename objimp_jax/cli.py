@@ -13,6 +13,8 @@ module; nothing below imports it.
 from __future__ import annotations
 
 import argparse
+import pathlib
+import shutil
 import sys
 import time
 from typing import Any
@@ -173,8 +175,16 @@ def _write_video(args: argparse.Namespace, trajectory) -> None:
 def _cmd_tune(args: argparse.Namespace) -> int:
     from objimp_jax.tuning import config, tune
 
-    cfg = config.load_tune(args.config)  # every config error is raised before DIR is touched
-    doc = tune.run_tune(cfg, args.out)
+    if args.compare:
+        from objimp_jax.tuning import compare
+
+        return compare.main_from_args(args)
+    if len(args.config) != 1 or (args.seeds, args.trials, args.batch) != (None, None, None):
+        raise ObjimpError("tune takes one config; several configs, --seeds, --trials and --batch go with --compare")
+    cfg = config.load_tune(args.config[0])  # every config error is raised before DIR is touched
+    ck = pathlib.Path(args.out) / tune.CHECKPOINT
+    doc = tune.run_tune(cfg, args.out, checkpoint=ck)
+    shutil.rmtree(ck, ignore_errors=True)  # complete: the report holds everything the checkpoint did
     lo, hi = doc["heldout_pass_rate_ci"]
     base = "".join(
         f"; {name} best {m['best_objective']:.4g} in {m['rollouts']} rollouts" for name, m in doc["methods"].items()
@@ -370,8 +380,18 @@ def build_parser() -> argparse.ArgumentParser:
         c.add_argument("--process-id", type=int, default=None, help="with --coordinator: this process's index")
         c.set_defaults(func=func)
     t = sub.add_parser("tune", help="tune gains against the paper's bounds (forward-mode gradient and grid search)")
-    t.add_argument("config", help="TOML config (see experiments/configs/tune_demo.toml)")
+    t.add_argument("config", nargs="+", help="TOML config (see experiments/configs/tune_demo.toml); with "
+                   "--compare, one or more")  # fmt: skip
     t.add_argument("--out", required=True, help="output folder")
+    t.add_argument("--compare", action="store_true", help="the gradient methods against random, grid and CMA-ES "
+                   "search and Optuna's TPE and CMA-ES on the same objective, worlds and compute, over seeds: "
+                   "compare.md, compare.json, compare.png (needs the 'compare' extra)")  # fmt: skip
+    t.add_argument("--seeds", type=int, default=None, help="with --compare: seeds, each its own training worlds "
+                   "(default 5)")  # fmt: skip
+    t.add_argument("--trials", type=int, default=None, help="with --compare: candidates of each search method "
+                   "(default 200)")  # fmt: skip
+    t.add_argument("--batch", type=int, default=None, help="with --compare: Optuna trials asked and evaluated "
+                   "at once (default 8)")  # fmt: skip
     t.add_argument("--device", default=None, choices=("cpu", "gpu"), help="where JAX runs (default: what it finds)")
     t.set_defaults(func=_cmd_tune)
     bl = sub.add_parser("baselines", help="the paper's law against the baselines it argues against (table, plot)")

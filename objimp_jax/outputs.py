@@ -35,6 +35,7 @@ RUN_FILES: dict[str, tuple[str, ...]] = {
     "sweep": ("sweep.json",),
     "montecarlo": ("summary.json",),
     "tune": ("tuned_gains.toml",),
+    "compare": ("compare.json",),
     "baselines": ("cells",),
 }
 

@@ -139,7 +139,7 @@ def test_rehearsal_keeps_few_small_files_and_resumes_from_them(rehearsal, tmp_pa
     assert "evidence.tar.gz" in kept and "evidence.json" in kept and f"keep these {len(kept)} files" in stdout
     with tarfile.open(base / "keep" / "evidence.tar.gz") as tf:
         names = set(tf.getnames())
-    assert {f"{n}.json" for n in PARTS} | {"tune_checkpoint.npz", "montecarlo/summary.json"} <= names
+    assert {f"{n}.json" for n in PARTS} | {"tune_checkpoint/gradient.npz", "montecarlo/summary.json"} <= names
     # A fresh folder, the tarball unpacked: every part is done already, nothing runs again.
     proc = _objimp("bench", "--device", "cpu", "--evidence", "--rehearsal", "--out", str(tmp_path / "ev"),
                    "--resume", str(base / "keep" / "evidence.tar.gz"), "--budget", "3000")  # fmt: skip

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import re
 import sys
 
 import numpy as np
@@ -211,7 +212,7 @@ def test_a_folder_of_another_run_is_refused_and_left_alone(tmp_path, capsys):
     [
         ("sweep", SWEEP.replace("duration = 0.1", "duration = 1e9"), "GiB of device memory"),
         ("montecarlo", MC.replace("duration = 0.1", "duration = 1e9"), "GiB of device memory"),
-        ("tune", TUNE.replace("duration = 0.35", "duration = 1e9"), "GiB of device memory"),
+        ("tune", re.sub(r"(?m)^duration = .*$", "duration = 1e9", TUNE), "GiB of device memory"),
         ("montecarlo", MC.replace("n_worlds = 2", "n_worlds = 1000000000000"), "GiB of host memory"),
         ("sweep", HUGE_GRID, "GiB of host memory"),
     ],

@@ -152,3 +152,139 @@ def test_objimp_tune_improves_its_objective_through_mjx(problem, tmp_path, capsy
     assert list(g["kp"][3:]) == [300.0] * 3
     line = capsys.readouterr().out.strip()
     assert line.startswith("tune: objective ") and "-> " in line
+
+
+def test_components_sum_to_the_objective_and_their_jacobians_to_its_gradient(problem):
+    _, _, _, r = problem
+    c, dc = np.asarray(r["components"]), np.asarray(r["components_jac"])
+    assert c.shape == (2, 2) and dc.shape == (2, 2, 4)  # peak form: the soft peak and the effort term
+    np.testing.assert_array_equal(c[:, :-1].sum(axis=1) + c[:, -1], r["J"])
+    np.testing.assert_array_equal(dc[:, :-1].sum(axis=1) + dc[:, -1], r["jac"])
+
+
+def test_levenberg_marquardt_model_predicts_the_closed_loop_for_a_small_step(problem):
+    """The Gauss–Newton model of the robust objective, built from the forward-mode Jacobian of
+    the components, predicts what a small step does to the objective through MJX (the same
+    program evaluates the trial point): ρ = actual / predicted decrease near 1."""
+    import jax.numpy as jnp
+
+    from objimp_jax.tuning import lstsq
+
+    prob, worlds, theta, r = problem
+    w = objective.robust_weights(jnp.asarray(r["J"]), prob.spec.robust, prob.spec.cvar_alpha)
+    res, a = lstsq.residuals(jnp.asarray(r["components"]), jnp.asarray(r["components_jac"]), w)
+    f0 = float(w @ r["J"])
+    np.testing.assert_allclose(float(jnp.sum(res**2)), f0, rtol=1e-12)
+    delta, predicted, _ = lstsq.step(a, res, jnp.asarray(0.02))
+    trial = prob.value_and_jacobian(np.asarray(theta) + np.asarray(delta), worlds)
+    w1 = np.asarray(objective.robust_weights(jnp.asarray(trial["J"]), prob.spec.robust, prob.spec.cvar_alpha))
+    actual = f0 - float(w1 @ trial["J"])
+    assert float(predicted) > 0 and actual > 0
+    assert actual / float(predicted) == pytest.approx(1.0, abs=0.2)
+
+
+def test_objimp_tune_compare_runs_every_method_on_the_same_worlds_and_resumes(problem, tmp_path, capsys, monkeypatch):
+    """``objimp tune --compare`` on this module's problem (its programs): every method on two
+    seeds, traces of best objective against compute, the table, and a run cut short resumed
+    from its parts file without running again what it had finished."""
+    import json
+
+    from objimp_jax import cli
+    from objimp_jax.tuning import compare
+
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(TUNE_CONFIG)
+    out = tmp_path / "cmp"
+    args = ["tune", str(cfg), "--compare", "--seeds", "2", "--trials", "4", "--batch", "2", "--out", str(out)]
+    calls = []
+    real = compare._method
+
+    def failing(name, *a, **k):
+        if name == "grid" and a[-2] == 1:  # seed 1's grid: the run stops there
+            raise RuntimeError("cut short")
+        calls.append(name)
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(compare, "_method", failing)
+    with pytest.raises(RuntimeError, match="cut short"):
+        cli.main(args)
+    assert not out.exists() and (tmp_path / "cmp.parts.jsonl").exists()
+    assert calls == [*compare.METHODS, "adam", "lm", "random"]
+    calls.clear()
+    monkeypatch.setattr(compare, "_method", lambda name, *a, **k: calls.append(name) or real(name, *a, **k))
+    assert cli.main(args) == 0
+    assert calls == ["grid", "cmaes", "tpe", "optuna-cmaes"]  # seed 1's rest only
+    assert not (tmp_path / "cmp.parts.jsonl").exists()
+    doc = json.loads((out / "compare.json").read_text())
+    p = doc["problems"]["tiny"]
+    cost = p["tangent_cost"]["tangent_cost"]
+    assert cost > 0
+    for s in ("0", "1"):
+        for m in compare.METHODS:
+            t = p["seeds"][s][m]
+            assert np.all(np.diff(t["best"]) <= 0) and np.all(np.diff(t["compute"]) > 0)
+        assert p["seeds"][s]["tpe"]["compute"][-1] == 4 * 2  # 4 trials x 2 worlds
+        assert p["seeds"][s]["lm"]["compute"][-1] == pytest.approx(2 * 2 * cost)  # 2 iterations x 2 worlds
+        # The seeds' worlds differ, the methods of one seed share them: both gradient methods
+        # start from the same gains on the same worlds.
+        assert p["seeds"][s]["adam"]["best"][0] >= p["seeds"][s]["lm"]["best"][-1]
+    assert p["seeds"]["0"]["adam"]["best"][0] != p["seeds"]["1"]["adam"]["best"][0]
+    assert max(p["summary"]["tpe"]["fraction_of_tpe_compute_to_reach_tpe"]) <= 1.0
+    assert (out / "compare.md").read_text().count("| tpe |") == 1
+    assert (out / "compare.png").read_bytes()[:4] == b"\x89PNG"
+    assert "reaches TPE's best" in capsys.readouterr().out
+
+
+def test_objimp_tune_resumes_from_its_checkpoint_in_out(problem, tmp_path, monkeypatch):
+    """A tune stopped in its final evaluation leaves ``--out/checkpoint`` (the gradient's
+    state, the finished search, the evaluated chunks) and nothing else; the same command
+    then resumes: no gradient iteration, search candidate or evaluated chunk runs again, the
+    report is the uninterrupted run's, and the checkpoint is gone."""
+    import json
+
+    from objimp_jax import cli
+    from objimp_jax.tuning import evaluate as ev
+
+    cfg = tmp_path / "tune.toml"
+    cfg.write_text(TUNE_CONFIG.replace("methods = []", 'methods = ["random"]\nsamples = 2'))
+    real_eval, real_vj = ev.Problem.evaluate, ev.Problem.value_and_jacobian
+    calls = {"evaluate": 0, "gradient": 0}
+
+    def counting_eval(self, gains, worlds, stop_at=None):
+        calls["evaluate"] += 1
+        if stop_at is not None and calls["evaluate"] == stop_at:
+            raise RuntimeError("stopped")
+        return real_eval(self, gains, worlds)
+
+    def counting_vj(self, theta, worlds):
+        calls["gradient"] += 1
+        return real_vj(self, theta, worlds)
+
+    # The random search's 2 x 2 pairs are chunks 1-2 (of 2 pairs), the final evaluation's 4
+    # gain sets x 5 worlds chunks 3-12: stop in the final evaluation's third chunk.
+    monkeypatch.setattr(ev.Problem, "evaluate", lambda self, g, w: counting_eval(self, g, w, stop_at=5))
+    monkeypatch.setattr(ev.Problem, "value_and_jacobian", counting_vj)
+    out = tmp_path / "out"
+    with pytest.raises(RuntimeError, match="stopped"):
+        cli.main(["tune", str(cfg), "--out", str(out)])
+    assert calls == {"evaluate": 5, "gradient": 2}
+    assert sorted(p.name for p in out.iterdir()) == ["checkpoint"]
+    kept = sorted(p.name for p in (out / "checkpoint").iterdir())
+    assert "gradient.npz" in kept and "search_random.npz" in kept
+    assert sum(k.startswith("evaluation_") for k in kept) == 2
+    calls.update(evaluate=0, gradient=0)
+    monkeypatch.setattr(ev.Problem, "evaluate", lambda self, g, w: counting_eval(self, g, w))
+    assert cli.main(["tune", str(cfg), "--out", str(out)]) == 0
+    assert calls == {"evaluate": 10 - 2, "gradient": 0} and not (out / "checkpoint").exists()
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["complete"] and len(rep["gradient"]["history"]) == 2
+    assert rep["methods"]["random"]["n_candidates"] == 2
+    # The uninterrupted run, in another folder, reports the same objectives and pass counts.
+    assert cli.main(["tune", str(cfg), "--out", str(tmp_path / "whole")]) == 0
+    whole = json.loads((tmp_path / "whole" / "report.json").read_text())
+    for name in ("start", "tuned", "random_best", "paper"):
+        for grp in ("train", "heldout", "nominal"):
+            a, b = rep["results"][name][grp], whole["results"][name][grp]
+            assert a["objective"] == b["objective"] and a["n_pass"] == b["n_pass"]
+    objectives = [[h["objective"] for h in r["gradient"]["history"]] for r in (rep, whole)]
+    assert objectives[0] == objectives[1]

@@ -51,6 +51,8 @@ def lock() -> int:
             (LOCK, ["-c", TEST_LOCK], "The project's dependencies"),
         ):
             raw = tmp / out.name
+            if out.exists():  # uv keeps an existing output's pins where they still resolve: a re-lock moves
+                raw.write_text(out.read_text())  # only what the change of pyproject.toml makes move
             _run(uv, "pip", "compile", "pyproject.toml", *extra, *TARGET, "--generate-hashes", "--no-header",
                  "--no-annotate", "-o", raw)  # fmt: skip
             out.write_text(HEADER.format(what=what) + raw.read_text())

@@ -20,11 +20,12 @@ starting gains and world distributions are those of a Monte Carlo config
     [uncertain]                 # world distributions, as in montecarlo configs
     [tune]
     params = ["kp_trans", "kv_trans", "int_kp", "int_ki", "q_weights"]   # see tuning.space
-    optimizer = "adam"          # or "sgd"; in log space
+    optimizer = "adam"          # or "sgd"; or "lm": Levenberg-Marquardt (tuning.lstsq); in log space
     iterations = 20             # gradient evaluations (the last one only measures)
     learning_rate = 0.3         # per step, in log units (0.3: a factor e^0.3 = 1.35)
     schedule = "constant"       # or "cosine": decays to a tenth over the iterations
     clip_norm = 1.0             # optional clip of the gradient's global norm
+    trust_radius = 0.5          # lm: the first trust region, in log units (at most 4 x it)
     heldout_every = 0           # > 0: the held-out pass rate of every n-th iterate (and the
                                 # last), for the plot; its rollouts are not the tuner's
     [objective]
@@ -62,11 +63,12 @@ TOP_KEYS = (
     "experiment", "duration", "precision", "chunk", "seed", "n_train_worlds", "n_heldout_worlds", "compile", "solver",
     "object_lag", "move", "gains", "uncertain", "tune", "objective", "search",
 )  # fmt: skip
-TUNE_KEYS = ("params", "optimizer", "iterations", "learning_rate", "schedule", "clip_norm", "heldout_every")
+TUNE_KEYS = ("params", "optimizer", "iterations", "learning_rate", "schedule", "clip_norm", "heldout_every",
+             "trust_radius")  # fmt: skip
 SCHEDULES = ("constant", "cosine")
 OBJECTIVE_KEYS = ("form", "temperature", "target_margin", "softness", "effort_weight", "robust", "cvar_alpha")
 SEARCH_KEYS = ("methods", "points", "samples", "popsize", "generations", "seed", "ranges")
-OPTIMIZERS = ("adam", "sgd")
+OPTIMIZERS = ("adam", "sgd", "lm")
 SEARCH_METHODS = ("grid", "random", "cmaes")
 COMPILE = ("default", "fast")
 MAX_GRID = 4096
@@ -87,6 +89,7 @@ class TuneConfig:
     schedule: str
     clip_norm: float | None
     heldout_every: int
+    trust_radius: float
     objective: objective.ObjectiveSpec
     search_methods: tuple[str, ...]
     points: int
@@ -145,6 +148,7 @@ def parse_tune(raw: dict[str, Any], where: str = "tune config") -> TuneConfig:
     clip = tune.get("clip_norm")
     clip = None if clip is None else num(clip, f"{where}: tune.clip_norm", positive=True)
     heldout_every = integer(tune.get("heldout_every", 0), f"{where}: tune.heldout_every", minimum=0)
+    radius = num(tune.get("trust_radius", 0.5), f"{where}: tune.trust_radius", positive=True)
 
     ob = _table(raw, "objective", OBJECTIVE_KEYS, where)
     form = _choice(ob.get("form", "peak"), objective.FORMS, f"{where}: objective.form")
@@ -194,7 +198,7 @@ def parse_tune(raw: dict[str, Any], where: str = "tune config") -> TuneConfig:
             f"{MAX_GRID}; lower search.points or search with 'random' or 'cmaes'"
         )
     return TuneConfig(mc, n_train, n_held, comp, solver, tuple(params), optimizer, iterations, lr, schedule, clip,
-                      heldout_every, spec, tuple(methods), points, samples, popsize, generations, sseed, ranges,
+                      heldout_every, radius, spec, tuple(methods), points, samples, popsize, generations, sseed, ranges,
                       raw)  # fmt: skip
 
 

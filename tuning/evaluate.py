@@ -9,9 +9,12 @@ batch shape:
   the surrogate, the true metrics and pass flags (:func:`objimp_jax.metrics.rollout_metrics`)
   and two per-tick series for plots. Grid and random search, held-out evaluation and the
   paper's gains all go through it.
-* ``gradient``: for one ``theta`` shared by a batch of worlds, the per-world surrogate and
-  its Jacobian ``∂J_w/∂theta`` (W, P) in **forward mode** (``jax.jacfwd``: one ``jvp`` per
-  parameter, batched; the primal rollout is computed once), vmapped over worlds.
+* ``gradient``: for one ``theta`` shared by a batch of worlds, the per-world surrogate, its
+  components (:func:`objimp_jax.tuning.objective.world_components`) and their Jacobians
+  ``∂c_wk/∂theta`` (W, K, P) and ``∂J_w/∂theta`` (W, P) in **forward mode** (``jax.jacfwd``:
+  one ``jvp`` per parameter, batched; the primal rollout is computed once), vmapped over
+  worlds. The components' Jacobian is what the least-squares tuner needs and costs nothing
+  more: the tangents are the same.
 
 Why forward mode. MJX's constraint solver is a ``lax.while_loop`` (more than one solver
 iteration), which JAX cannot differentiate in reverse (``jax.grad`` raises at trace time);
@@ -84,11 +87,12 @@ class Problem:
             lat = (delay, jitter) if latency else ()
             d0 = d0.replace(qpos=perturb.held_home(scene, d0.qpos, pert))
             out = run(perturb.apply(mx0, scene, pert), d0, ctrl.replace(gains=gains), task, noise, key, *lat)
-            J, parts = objective.world_objective(spec, out)
-            return J, parts, out
+            c, parts = objective.world_components(spec, out)
+            return c, parts, out
 
         def evaluate_one(gains, mx0, d0, ctrl, pert, noise, key, delay, jitter):
-            J, parts, out = world(gains, mx0, d0, ctrl, pert, noise, key, delay, jitter)
+            c, parts, out = world(gains, mx0, d0, ctrl, pert, noise, key, delay, jitter)
+            J = objective.total(c)
             m = metrics.rollout_metrics(kind, out, scene.grasps, exp.bounds)
             rec = out.records
             series = {
@@ -99,12 +103,13 @@ class Problem:
 
         def value_and_jac_one(theta, mx0, d0, ctrl, pert, noise, key, delay, jitter):
             def f(th):
-                J, parts, out = world(space.gains(th, self.base), mx0, d0, ctrl, pert, noise, key, delay, jitter)
-                return J, {"J": J, **parts, "metrics": metrics.rollout_metrics(kind, out, scene.grasps, exp.bounds)}
+                c, parts, out = world(space.gains(th, self.base), mx0, d0, ctrl, pert, noise, key, delay, jitter)
+                m = metrics.rollout_metrics(kind, out, scene.grasps, exp.bounds)
+                return c, {"J": objective.total(c), "components": c, **parts, "metrics": m}
 
-            jac, aux = jax.jacfwd(f, has_aux=True)(theta)
-            jac = jnp.where(jnp.isfinite(jac) & (aux["J"] < objective.PENALTY), jac, 0.0)
-            return {**aux, "jac": jac}
+            jac_c, aux = jax.jacfwd(f, has_aux=True)(theta)  # (K, P)
+            jac_c = jnp.where(jnp.isfinite(jac_c) & (aux["J"] < objective.PENALTY), jac_c, 0.0)
+            return {**aux, "jac": objective.total(jac_c), "components_jac": jac_c}
 
         ax = (0, None, None, 0, 0, 0, 0, 0, 0)
         self._evaluate = jax.jit(jax.vmap(evaluate_one, in_axes=ax))
@@ -155,6 +160,11 @@ class Problem:
         plants = jax.tree_util.tree_map(lambda x: jnp.asarray(x, self.dtype), plants)
         return ctrls, plants, noise, keys, jnp.asarray(delay, jnp.int32), jnp.asarray(jitter, jnp.int32)
 
+    @staticmethod
+    def n_worlds_of(worlds: tuple) -> int:
+        """The number of worlds in a :func:`~objimp_jax.experiments.montecarlo.world_batch` tuple."""
+        return int(np.shape(worlds[3])[0])
+
     def evaluate(self, gains: Gains, worlds: tuple) -> dict[str, Any]:
         """One batch: ``gains`` and every leaf of ``worlds`` have the same leading axis B."""
         per_world = self.world_args(worlds)
@@ -162,7 +172,8 @@ class Problem:
         return self._call("evaluate", self._evaluate, (gains, self.mx, self.d0, *per_world))
 
     def value_and_jacobian(self, theta: Any, worlds: tuple) -> dict[str, Any]:
-        """Per-world ``J`` (W,), ``jac`` (W, P), parts and metrics at ``theta`` (P,)."""
+        """Per-world ``J`` (W,), ``jac`` (W, P), ``components`` (W, K), ``components_jac``
+        (W, K, P), parts and metrics at ``theta`` (P,)."""
         per_world = self.world_args(worlds)
         self.rollouts += int(np.shape(per_world[3])[0])
         args = (jnp.asarray(theta, self.dtype), self.mx, self.d0, *per_world)
@@ -193,19 +204,51 @@ def concat(trees: list[Any]) -> Any:
     return jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *trees)
 
 
+def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, np.ndarray]:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}/"))
+        else:
+            out[f"{prefix}{k}"] = np.asarray(v)
+    return out
+
+
+def _unflat(flat: dict[str, np.ndarray]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in flat.items():
+        *path, last = k.split("/")
+        node = out
+        for p in path:
+            node = node.setdefault(p, {})
+        node[last] = v
+    return out
+
+
 def evaluate_pairs(
-    problem: Problem, gains: Gains, worlds: tuple, chunk: int, progress: Any = None
-) -> dict[str, np.ndarray]:
+    problem: Problem, gains: Gains, worlds: tuple, chunk: int, progress: Any = None, store: Any = None,
+    name: str = "evaluation",
+) -> dict[str, np.ndarray]:  # fmt: skip
     """Evaluate N (gains, world) pairs (every leaf with leading axis N) in padded chunks of
     ``chunk`` (one compiled shape); returns the per-pair outputs, stacked (N, ...).
-    ``progress`` (a :class:`objimp_jax.progress.Bar`) advances by each chunk's pairs."""
+    ``progress`` (a :class:`objimp_jax.progress.Bar`) advances by each chunk's pairs. With
+    ``store`` (a :class:`objimp_jax.tuning.search.Store`), each chunk's outputs are kept as
+    ``<name>_<i>`` and a chunk kept by an earlier run of the same pairs is not run again."""
     n = int(np.shape(worlds[3])[0])
     outs = []
-    for idx in batched.padded_chunks(n, chunk):
+    digest = None if store is None else _digest((gains, worlds))[:12]
+    for i, idx in enumerate(batched.padded_chunks(n, chunk)):
         n_real = len(np.unique(idx))
-        r = problem.evaluate(take(gains, idx), take(worlds, idx))
-        problem.rollouts -= chunk - n_real  # padding is not counted
+        kept = None if store is None else store.load(f"{name}_{digest}_{i}")
+        if kept is not None:
+            r = _unflat(kept)
+        else:
+            r = problem.evaluate(take(gains, idx), take(worlds, idx))
+            problem.rollouts -= chunk - n_real  # padding is not counted
+            r = jax.tree_util.tree_map(lambda x, m=n_real: np.asarray(x)[:m], r)
+            if store is not None:
+                store.save(f"{name}_{digest}_{i}", _flat(r))
         if progress is not None:
             progress.update(n_real)
-        outs.append(jax.tree_util.tree_map(lambda x, m=n_real: x[:m], r))
+        outs.append(r)
     return jax.tree_util.tree_map(lambda *x: np.concatenate(x), *outs)

@@ -104,12 +104,18 @@ def _smooth_abs(x: Array) -> Array:
     return jnp.sqrt(x * x + _EPS * _EPS)
 
 
-def margin_shortfall(peaks: Array, target_margin: float, softness: float) -> Array:
-    """The margin form's ``Σ_b β · softplus((peak_b − (1 − μ)) / β)`` over bound peaks
-    ``peaks`` (B,) (in bounds): about the total shortfall of the margins ``1 − peak_b``
-    from ``μ``, smooth, every short bound with a gradient of about 1."""
+def margin_shortfalls(peaks: Array, target_margin: float, softness: float) -> Array:
+    """(B,) each bound's ``β · softplus((peak_b − (1 − μ)) / β)`` for bound peaks ``peaks``
+    (B,) (in bounds): about the shortfall of its margin ``1 − peak_b`` from ``μ``, smooth,
+    with a gradient of about 1 while the bound is short."""
     beta = jnp.asarray(softness, peaks.dtype)
-    return jnp.sum(beta * jax.nn.softplus((peaks - (1.0 - target_margin)) / beta))
+    return beta * jax.nn.softplus((peaks - (1.0 - target_margin)) / beta)
+
+
+def margin_shortfall(peaks: Array, target_margin: float, softness: float) -> Array:
+    """The margin form's ``Σ_b`` of :func:`margin_shortfalls`: about the total shortfall of the
+    margins from ``μ``."""
+    return jnp.sum(margin_shortfalls(peaks, target_margin, softness))
 
 
 def bound_terms(kind: str, rec: Record, bounds: metrics.Bounds = metrics.PAPER_BOUNDS) -> dict[str, Array]:
@@ -138,25 +144,42 @@ def normalised_terms(kind: str, rec: Record, bounds: metrics.Bounds = metrics.PA
     return jnp.concatenate(list(bound_terms(kind, rec, bounds).values()))
 
 
-def world_objective(spec: ObjectiveSpec, out: Rollout) -> tuple[Array, dict[str, Array]]:
-    """The surrogate of one world and its parts.
+def world_components(spec: ObjectiveSpec, out: Rollout) -> tuple[Array, dict[str, Array]]:
+    """The surrogate of one world as a sum of non-negative components, and its parts.
 
     Returns:
-      ``J`` () and a dict with ``peak`` (the true normalised peak, ``max`` of all terms),
-      ``soft_peak`` (their soft maximum), ``bound_peaks`` (B,) (each bound's soft peak, in
-      the order of :data:`BOUNDS`) and ``effort`` (``mean(τ_joint²)``).
+      ``c`` (K,) with ``J = Σ c``: for the margin form each bound's shortfall (in the order
+      of :data:`BOUNDS`), for the peak form the soft maximum, then the effort term (K = B + 1
+      or 2); a diverged or non-finite world is ``(PENALTY, 0, …)``. The least-squares tuner
+      takes ``√c`` as its residuals (:mod:`objimp_jax.tuning.lstsq`). ``parts``: ``peak``
+      (the true normalised peak, ``max`` of all terms), ``soft_peak`` (their soft maximum),
+      ``bound_peaks`` (B,) (each bound's soft peak) and ``effort`` (``mean(τ_joint²)``).
     """
     groups = bound_terms(spec.kind, out.records, spec.bounds)
     terms = jnp.concatenate(list(groups.values()))
     tau = jnp.asarray(spec.temperature, terms.dtype)
     soft = soft_max(terms, tau)
     peaks = jnp.stack([soft_max(v, tau) for v in groups.values()])
-    J = margin_shortfall(peaks, spec.target_margin, spec.softness) if spec.form == "margin" else soft
+    if spec.form == "margin":
+        head = margin_shortfalls(peaks, spec.target_margin, spec.softness)
+    else:
+        head = soft[None]
     effort = jnp.mean(out.records.tau**2)
-    J = J + spec.effort_weight * effort
-    bad = out.diverged | ~jnp.isfinite(J)
-    J = jnp.where(bad, jnp.asarray(PENALTY, J.dtype), J)
-    return J, {"peak": jnp.max(terms), "soft_peak": soft, "bound_peaks": peaks, "effort": effort}
+    c = jnp.concatenate([head, (spec.effort_weight * effort)[None]])
+    bad = out.diverged | ~jnp.all(jnp.isfinite(c))
+    c = jnp.where(bad, jnp.zeros_like(c).at[0].set(PENALTY), c)
+    return c, {"peak": jnp.max(terms), "soft_peak": soft, "bound_peaks": peaks, "effort": effort}
+
+
+def n_components(spec: ObjectiveSpec) -> int:
+    """K, the number of components :func:`world_components` returns for ``spec``."""
+    return (len(BOUNDS[spec.kind]) if spec.form == "margin" else 1) + 1
+
+
+def total(c: Array) -> Array:
+    """``J`` from its components ``c`` (K, ...) (:func:`world_components`), summed over the
+    first axis in one fixed order."""
+    return jnp.sum(c[:-1], axis=0) + c[-1]
 
 
 def robust_weights(values: Array, robust: str, alpha: float) -> Array:

@@ -7,6 +7,7 @@
 * :func:`history_png`: the training objective and the held-out pass rate against iteration.
 * :func:`methods_png`: the best objective found against world rollouts, every method.
 * :func:`series_png`: position error and internal force on the nominal world.
+* :func:`compare_methods_png`: ``objimp tune --compare``'s best objective against compute.
 * :func:`compare_png`: several runs' objective and held-out pass rate against iteration
   on one figure (``python -m objimp_jax.tuning.report OUT.png REPORT.json ...``).
 """
@@ -284,6 +285,39 @@ def compare_png(docs: list[dict[str, Any]], labels: list[str]) -> bytes:
         f"worlds, {d['versions']['device']}",
         fontsize=9,
     )
+    return _figure_bytes(fig)
+
+
+def compare_methods_png(doc: dict[str, Any]) -> bytes:
+    """``objimp tune --compare``: per problem, every method's best objective against compute
+    (world-rollout equivalents, log), the median over seeds as a line and their range as a band."""
+    plt = _pyplot()
+    probs = doc["problems"]
+    fig, axs = plt.subplots(1, len(probs), figsize=(6.0 * len(probs), 3.8), squeeze=False)
+    for ax, (name, p) in zip(axs[0], probs.items(), strict=True):
+        seeds = list(p["seeds"])
+        top = max(max(p["seeds"][s][m]["compute"]) for s in seeds for m in p["methods"])
+        low = min(min(p["seeds"][s][m]["compute"]) for s in seeds for m in p["methods"])
+        grid = np.geomspace(low, top, 200)
+        for i, m in enumerate(p["methods"]):
+            curves = []
+            for s in seeds:
+                c, b = np.asarray(p["seeds"][s][m]["compute"]), np.asarray(p["seeds"][s][m]["best"])
+                idx = np.searchsorted(c, grid, side="right") - 1
+                curves.append(np.where(idx >= 0, b[np.maximum(idx, 0)], np.nan))
+            curves = np.asarray(curves)
+            ok = ~np.all(np.isnan(curves), axis=0)
+            med = np.nanmedian(curves[:, ok], axis=0)
+            ax.plot(grid[ok], med, color=f"C{i}", label=m, lw=1.5 if m in ("adam", "lm") else 1.0)
+            ax.fill_between(grid[ok], np.nanmin(curves[:, ok], axis=0), np.nanmax(curves[:, ok], axis=0),
+                            color=f"C{i}", alpha=0.12, lw=0)  # fmt: skip
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("compute, world-rollout equivalents")
+        ax.set_ylabel("best objective so far (training worlds)")
+        ax.set_title(f"{name}: {p['experiment']}, {p['duration_s']:g} s, {p['n_train']} worlds, "
+                     f"{len(seeds)} seeds", fontsize=9)  # fmt: skip
+        ax.legend(fontsize=7)
     return _figure_bytes(fig)
 
 

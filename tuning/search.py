@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from objimp_jax import outputs
-from objimp_jax.tuning import cmaes, evaluate, objective, optim
+from objimp_jax.tuning import cmaes, evaluate, lstsq, objective, optim
 from objimp_jax.tuning.evaluate import Problem
 
 
@@ -70,6 +70,37 @@ class Checkpoint:
             return None
 
 
+@dataclasses.dataclass(frozen=True)
+class Store:
+    """A tune's checkpoint folder: gradient descent's :class:`Checkpoint` (``gradient.npz``),
+    each finished search method (``search_<name>.npz``) and each evaluated chunk of the final
+    evaluation (``evaluation_<i>.npz``), every file stamped with ``key`` (the config's
+    fingerprint; a file of another key is ignored) and written atomically."""
+
+    folder: pathlib.Path
+    key: str
+
+    @property
+    def gradient(self) -> Checkpoint:
+        return Checkpoint(self.folder / "gradient.npz", self.key)
+
+    def save(self, name: str, arrays: dict[str, Any]) -> None:
+        """``arrays`` (a flat dict of arrays and numbers) as ``<name>.npz``."""
+        buf = io.BytesIO()
+        np.savez(buf, _key=np.asarray(self.key), **{k: np.asarray(v) for k, v in arrays.items()})
+        outputs.write_bytes(self.folder / f"{name}.npz", buf.getvalue())
+
+    def load(self, name: str) -> dict[str, np.ndarray] | None:
+        """What :meth:`save` kept under ``name``; ``None`` if absent, unreadable or of another key."""
+        try:
+            with np.load(self.folder / f"{name}.npz") as z:
+                if str(z["_key"]) != self.key:
+                    return None
+                return {k: z[k] for k in z.files if k != "_key"}
+        except (OSError, KeyError, ValueError):
+            return None
+
+
 def robust_np(J: np.ndarray, spec: objective.ObjectiveSpec) -> float:
     return float(objective.robust(jnp.asarray(J), spec.robust, spec.cvar_alpha))
 
@@ -98,6 +129,7 @@ def gradient_descent(
     on_iterate: Any = None,
     checkpoint: Checkpoint | None = None,
     deadline: float | None = None,
+    trust_radius: float = 0.5,
 ) -> dict[str, Any]:
     """Run ``iterations`` gradient evaluations (``iterations − 1`` steps) from ``theta0``;
     ``log`` takes a line per iteration, ``progress`` (a :class:`objimp_jax.progress.Bar`
@@ -110,20 +142,23 @@ def gradient_descent(
     it; with ``deadline`` (a ``time.perf_counter()``), no iteration is started that the
     slowest so far (its compile left out) would end after it.
 
+    ``optimizer``: ``"adam"`` or ``"sgd"`` (steps of ``learning_rate``, clipped to
+    ``clip_norm``), or ``"lm"``: Levenberg–Marquardt on the objective's components
+    (:mod:`objimp_jax.tuning.lstsq`), a trust region of ``trust_radius`` log units to start
+    (at most four times that), a step kept only where the true objective falls; each
+    iteration evaluates one trial point, the next step is computed from the best point so far.
+
     Returns ``history`` (one entry per evaluation: objective, its aggregates, the true peak
-    over worlds, worlds passing, theta, gradient norm, rollouts and wall time so far), the
-    best ``theta`` (lowest objective) and its iteration, and ``complete`` (every iteration
-    done, not stopped at the deadline).
+    over worlds, worlds passing, theta, gradient norm, rollouts and wall time so far, and for
+    ``"lm"`` whether the point was accepted, ``ρ`` and the trust radius), the best ``theta``
+    (lowest objective) and its iteration, and ``complete`` (every iteration done, not stopped
+    at the deadline).
     """
     spec = problem.spec
-    # "cosine": the step decays to a tenth over the run. Adam's steps do not shrink with the
-    # gradient, so on a flat, noisy objective a constant rate keeps the gains wandering.
-    lr = optim.cosine_decay(learning_rate, max(iterations - 1, 1), 0.1) if schedule == "cosine" else learning_rate
-    base = optim.adam(lr) if optimizer == "adam" else optim.sgd(lr)
-    opt = optim.chain(optim.clip_by_global_norm(clip_norm), base) if clip_norm else base
     theta = jnp.asarray(theta0, problem.dtype)
-    state = opt.init(theta)
-    update = jax.jit(opt.update)
+    n_res = problem.n_worlds_of(worlds) * objective.n_components(spec) if optimizer == "lm" else 0
+    init, advance = _stepper(optimizer, learning_rate, clip_norm, schedule, iterations, trust_radius, n_res)
+    state = init(theta)
     history, start = [], 0
     if checkpoint is not None and (ck := checkpoint.load(theta, state)) is not None:
         start, theta, state, history = ck
@@ -139,6 +174,7 @@ def gradient_descent(
         spent += len(r["J"])
         w = np.asarray(objective.robust_weights(jnp.asarray(r["J"]), spec.robust, spec.cvar_alpha))
         grad = w @ r["jac"]
+        nxt, new_state, info = advance(theta, r, w, state)
         entry = {
             "iteration": it,
             **summary_of(r["J"], spec),
@@ -148,6 +184,7 @@ def gradient_descent(
             "grad_norm": float(np.linalg.norm(grad)),
             "rollouts": spent,
             "wall_s": wall0 + time.perf_counter() - t0 - aside,
+            **{k: np.asarray(v).item() for k, v in info.items()},
         }
         if on_iterate is not None:
             t1 = time.perf_counter()
@@ -160,8 +197,7 @@ def gradient_descent(
             log(f"gradient {it:3d}: objective {entry['objective']:.4f} (peak {entry['peak_max']:.3f}, "
                 f"{entry['n_pass']}/{len(r['J'])} pass, |g| {entry['grad_norm']:.3g})")  # fmt: skip
         if it < iterations - 1:
-            upd, state = update(jnp.asarray(grad, problem.dtype), state, theta)
-            theta = optim.apply_updates(theta, upd)
+            theta, state = nxt, new_state
         if checkpoint is not None:
             checkpoint.save(it + 1, theta, state, history)
         slowest = max(slowest, time.perf_counter() - t_it - (getattr(problem, "compile_s", 0.0) - c_it))
@@ -170,6 +206,36 @@ def gradient_descent(
     best = int(np.argmin([h["objective"] for h in history]))
     return {"history": history, "best_iteration": best, "theta": np.asarray(history[best]["theta"]),
             "complete": complete and len(history) == iterations}  # fmt: skip
+
+
+def _stepper(optimizer: str, learning_rate: float, clip_norm: float | None, schedule: str, iterations: int,
+             trust_radius: float, n_residuals: int) -> tuple[Any, Any]:  # fmt: skip
+    """``(init(theta) -> state, advance(theta, result, weights, state) -> (next theta, state,
+    info))`` for one optimiser: first-order on the weighted gradient, or Levenberg–Marquardt."""
+    if optimizer == "lm":
+        upd = jax.jit(lstsq.update)
+
+        def advance_lm(theta, r, w, state):
+            wj = jnp.asarray(w, theta.dtype)
+            res, a = lstsq.residuals(jnp.asarray(r["components"], theta.dtype),
+                                     jnp.asarray(r["components_jac"], theta.dtype), wj)  # fmt: skip
+            value = wj @ jnp.asarray(r["J"], theta.dtype)
+            nxt, state, info = upd(state, theta, value, res, a, jnp.asarray(4.0 * trust_radius, theta.dtype))
+            return nxt, state, {**info, "accepted": bool(info["accepted"])}
+
+        return (lambda theta: lstsq.init(theta, n_residuals, trust_radius)), advance_lm
+    # "cosine": the step decays to a tenth over the run. Adam's steps do not shrink with the
+    # gradient, so on a flat, noisy objective a constant rate keeps the gains wandering.
+    lr = optim.cosine_decay(learning_rate, max(iterations - 1, 1), 0.1) if schedule == "cosine" else learning_rate
+    base = optim.adam(lr) if optimizer == "adam" else optim.sgd(lr)
+    opt = optim.chain(optim.clip_by_global_norm(clip_norm), base) if clip_norm else base
+    update = jax.jit(opt.update)
+
+    def advance(theta, r, w, state):
+        upd, state = update(jnp.asarray(w @ r["jac"], theta.dtype), state, theta)
+        return optim.apply_updates(theta, upd), state, {}
+
+    return opt.init, advance
 
 
 def grid_thetas(theta0: np.ndarray, lows: np.ndarray, highs: np.ndarray, points: int) -> np.ndarray:

@@ -46,6 +46,7 @@ from objimp_jax.tuning.config import DEFAULT_SPAN, TuneConfig
 from objimp_jax.tuning.space import LOG_FLOOR, gains_kwargs, make_space
 
 WITHIN = 0.01  # "reached" another method's best: within 1 % of it
+CHECKPOINT = "checkpoint"  # objimp tune's checkpoint folder in --out, while the run is not complete
 
 
 def _log(msg: str) -> None:
@@ -62,13 +63,15 @@ def run_tune(
     """Run the tuning of ``cfg`` and write its outputs into ``out``; returns the report.
     ``out`` is checked first (:func:`objimp_jax.outputs.check_output_dir`).
 
-    ``checkpoint``: a file where gradient descent keeps its state after every iteration and
-    resumes from (:class:`objimp_jax.tuning.search.Checkpoint`). ``deadline`` (a
+    ``checkpoint``: a folder where the run keeps its state and resumes from
+    (:class:`objimp_jax.tuning.search.Store`): gradient descent after every iteration, each
+    search method once done, each chunk of the held-out checks and of the final evaluation;
+    a run of the same config resumes from it, on this machine or another. ``deadline`` (a
     ``time.perf_counter()``): no iteration, search or evaluation starts after it; a run
     stopped so returns a partial report (``complete`` false: the iterations done, their
     history and times) and writes nothing into ``out``."""
     out = outputs.check_output_dir(out, "tune")
-    ck = None if checkpoint is None else search.Checkpoint(pathlib.Path(checkpoint), exp_config.fingerprint(cfg.raw))
+    ck = None if checkpoint is None else search.Store(pathlib.Path(checkpoint), exp_config.fingerprint(cfg.raw))
     with batched.precision(cfg.mc.common.precision) as dtype:
         doc, files = _run(cfg, dtype, log, ck, deadline)
     if files:
@@ -137,19 +140,43 @@ def _pass_counts(m: dict[str, np.ndarray], infeasible: np.ndarray) -> dict[str, 
     return out
 
 
-def _run(
-    cfg: TuneConfig, dtype: Any, log: Any, checkpoint: Any = None, deadline: float | None = None
-) -> tuple[dict[str, Any], dict[str, bytes]]:
-    t_start = time.perf_counter()
+@dataclasses.dataclass(frozen=True)
+class Setup:
+    """What a tune builds from its config before anything runs: the experiment, its scene,
+    the start gains and their ``theta``, the search box, the problem and the world draws
+    (training first, then held-out); ``batch(idx)`` makes the worlds of draws ``idx``."""
+
+    exp: Any
+    scene: Any
+    base: Any
+    space: Any
+    theta0: np.ndarray
+    lows: np.ndarray
+    highs: np.ndarray
+    timing: Any
+    problem: evaluate.Problem
+    draws: list[Any]
+
+    def batch(self, idx: Any, mc: Any, draws: list[Any] | None = None) -> tuple:
+        ctrl0 = self.problem.runner.controller()
+        ds = self.draws if draws is None else draws
+        return montecarlo.world_batch(mc, self.problem.runner, ctrl0, ds, np.asarray(list(idx)))
+
+
+def draw_worlds(mc: Any, k: int, n: int) -> list[Any]:
+    """Worlds ``0 … n−1`` of the Monte Carlo config ``mc`` for ``k`` arms."""
+    return [montecarlo.sample_world(mc, k, w) for w in range(n)]
+
+
+def setup(cfg: TuneConfig, dtype: Any) -> Setup:
+    """The :class:`Setup` of ``cfg`` (worlds drawn as ``objimp montecarlo`` draws them)."""
     exp = exp_config.experiment_of(cfg.mc.common)
-    paper_exp = paper.get(exp.name)
     from objimp_jax.plant import load_scene
 
     scene = load_scene(exp.scene, coulomb_scale=exp.coulomb_scale)
     base = paper.make_gains(exp, scene, dtype=dtype)
     space = make_space(cfg.params, scene.grasps)
     theta0 = space.theta_of(base)
-    latency = montecarlo.has_latency(cfg.mc)
     timing = exp_config.timing_of(cfg.mc.common, {})
     problem = evaluate.Problem(
         exp,
@@ -158,16 +185,27 @@ def _run(
         cfg.objective,
         base,
         programs.FAST_COMPILER_OPTIONS if cfg.compile == "fast" else None,
-        latency,
+        montecarlo.has_latency(cfg.mc),
         timing,
     )
+    lows, highs = _box(cfg, space, theta0)
+    draws = draw_worlds(cfg.mc, scene.k, cfg.n_train + cfg.n_heldout)
+    return Setup(exp, scene, base, space, theta0, lows, highs, timing, problem, draws)
+
+
+def _run(
+    cfg: TuneConfig, dtype: Any, log: Any, checkpoint: Any = None, deadline: float | None = None
+) -> tuple[dict[str, Any], dict[str, bytes]]:
+    t_start = time.perf_counter()
+    su = setup(cfg, dtype)
+    exp, scene, space, theta0, timing, problem, draws = (su.exp, su.scene, su.space, su.theta0, su.timing,
+                                                          su.problem, su.draws)  # fmt: skip
+    paper_exp = paper.get(exp.name)
     k = scene.k
-    ctrl0 = problem.runner.controller()
     n_all = cfg.n_train + cfg.n_heldout
-    draws = [montecarlo.sample_world(cfg.mc, k, w) for w in range(n_all)]
 
     def batch(idx, mc=cfg.mc, ds=draws):
-        return montecarlo.world_batch(mc, problem.runner, ctrl0, ds, np.asarray(list(idx)))
+        return su.batch(idx, mc, ds)
 
     train, held = batch(range(cfg.n_train)), batch(range(cfg.n_train, n_all))
     nominal_cfg = dataclasses.replace(cfg.mc, uncertain={})
@@ -181,7 +219,7 @@ def _run(
     if note := exp_config.solver_caveat(cfg.mc.common):
         log(note)
 
-    lows, highs = _box(cfg, space, theta0)
+    lows, highs = su.lows, su.highs
     n_cand = {"grid": cfg.points**space.size, "random": cfg.samples, "cmaes": cfg.generations * cfg.popsize}
     every = cfg.heldout_every
     n_checks = 0 if every == 0 else len({*range(0, cfg.iterations, every), cfg.iterations - 1})
@@ -194,7 +232,7 @@ def _run(
         if every == 0 or (it % every and it != cfg.iterations - 1):
             return {}
         g = evaluate.broadcast(problem.gains_of(theta), cfg.n_heldout)
-        m = evaluate.evaluate_pairs(problem, g, held, chunk, bar)["metrics"]
+        m = evaluate.evaluate_pairs(problem, g, held, chunk, bar, checkpoint, f"heldout{it}")["metrics"]
         c = _pass_counts(m, inf_held)
         return {"heldout_pass_rate": c["pass_rate"], "heldout_feasible_pass_rate": c["feasible"]["pass_rate"]}
 
@@ -212,7 +250,7 @@ def _run(
     c0 = problem.compile_s
     grad = search.gradient_descent(
         problem, theta0, train, cfg.optimizer, cfg.iterations, cfg.learning_rate, cfg.clip_norm, None, cfg.schedule,
-        bar, held_check, checkpoint, deadline,
+        bar, held_check, None if checkpoint is None else checkpoint.gradient, deadline, cfg.trust_radius,
     )  # fmt: skip
     hist = grad["history"]
     if not grad["complete"]:
@@ -222,6 +260,7 @@ def _run(
     gradient = {
         "optimizer": cfg.optimizer,
         "learning_rate": cfg.learning_rate,
+        "trust_radius": cfg.trust_radius,
         "schedule": cfg.schedule,
         "clip_norm": cfg.clip_norm,
         "iterations": cfg.iterations,
@@ -242,7 +281,11 @@ def _run(
             bar.close()
             return _partial(cfg, problem, hist, f"search {name}", t_start, problem.n_windows * timing.arm_every), {}
         c0 = problem.compile_s
-        if name == "cmaes":
+        kept = None if checkpoint is None else checkpoint.load(f"search_{name}")
+        if kept is not None:
+            s = kept
+            log(f"{name}: resumed from the checkpoint ({int(s['rollouts'])} rollouts)")
+        elif name == "cmaes":
             log(f"cmaes: {cfg.generations} generations of {cfg.popsize} x {cfg.n_train} worlds")
             s = search.cmaes_search(problem, theta0, lows, highs, train, cfg.n_train, chunk, cfg.generations,
                                     cfg.popsize, cfg.search_seed, bar)  # fmt: skip
@@ -253,6 +296,8 @@ def _run(
                 thetas = search.random_thetas(lows, highs, cfg.samples, cfg.search_seed)
             log(f"{name} search: {len(thetas)} candidates x {cfg.n_train} worlds")
             s = search.search(problem, thetas, train, cfg.n_train, chunk, bar)
+        if checkpoint is not None and kept is None:
+            checkpoint.save(f"search_{name}", {k: v for k, v in s.items() if k != "J"})
         compile_s = problem.compile_s - c0
         best_obj = float(s["objectives"][s["best"]])
         methods[name] = {
@@ -292,7 +337,8 @@ def _run(
         return _partial(cfg, problem, hist, "evaluation", t_start, problem.n_windows * timing.arm_every), {}
     log(f"evaluating {len(sets)} gain sets on {i // len(sets)} worlds each")
     t_eval = time.perf_counter()
-    r = evaluate.evaluate_pairs(problem, evaluate.concat(pair_gains), evaluate.concat(pair_worlds), chunk, bar)
+    r = evaluate.evaluate_pairs(problem, evaluate.concat(pair_gains), evaluate.concat(pair_worlds), chunk, bar,
+                                checkpoint)  # fmt: skip
     results = {}
     for name in sets:
         res = {}
@@ -322,7 +368,8 @@ def _run(
         oracle = {"what": "the infeasible held-out worlds with their wrist-sensor biases and object-mass error removed",
                   "worlds": held_ids.tolist()}  # fmt: skip
         for name in ("tuned", "paper"):
-            m = evaluate.evaluate_pairs(problem, evaluate.broadcast(sets[name], len(held_ids)), ows, chunk, bar)
+            m = evaluate.evaluate_pairs(problem, evaluate.broadcast(sets[name], len(held_ids)), ows, chunk, bar,
+                                        checkpoint, f"oracle_{name}")  # fmt: skip
             flags = {kk: v for kk, v in m["metrics"].items() if kk == "pass" or kk.startswith("pass_")}
             oracle[name] = feasibility.oracle_summary(held_ids, flags, montecarlo.wilson)
     bar.close()
