@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import pathlib
+import re
 import subprocess
 import sys
 import tempfile
@@ -28,6 +29,10 @@ HEADER = (
     "# the ranges). Written by `python tests/versions.py lock`; do not edit by hand.\n"
 )
 TARGET = ["--python-version", "3.11", "--python-platform", "x86_64-manylinux_2_28"]
+# Extras that a locked package's dependants ask of it, written on its pin: in hash-checking
+# mode, pip before 23.3 (Python 3.11's venv brings 23.2) refuses an extra whose candidates
+# are not pinned (mujoco-mjx asks for mujoco-core[rendering]) once a newer release exists.
+PINNED_EXTRAS = {"mujoco-core": "rendering"}
 
 
 def _venv(where: pathlib.Path) -> pathlib.Path:
@@ -38,6 +43,13 @@ def _venv(where: pathlib.Path) -> pathlib.Path:
 def _run(*cmd: str | pathlib.Path) -> None:
     print("+", " ".join(map(str, cmd)), flush=True)
     subprocess.run([str(c) for c in cmd], check=True, cwd=ROOT)
+
+
+def _pin_extras(text: str) -> str:
+    """The lock with each of PINNED_EXTRAS' packages pinned together with its extras."""
+    for name, extras in PINNED_EXTRAS.items():
+        text = re.sub(rf"^{re.escape(name)}(\[[^\]]*\])?==", f"{name}[{extras}]==", text, flags=re.M)
+    return text
 
 
 def lock() -> int:
@@ -55,7 +67,7 @@ def lock() -> int:
                 raw.write_text(out.read_text())  # only what the change of pyproject.toml makes move
             _run(uv, "pip", "compile", "pyproject.toml", *extra, *TARGET, "--generate-hashes", "--no-header",
                  "--no-annotate", "-o", raw)  # fmt: skip
-            out.write_text(HEADER.format(what=what) + raw.read_text())
+            out.write_text(HEADER.format(what=what) + _pin_extras(raw.read_text()))
             print(f"wrote {out.name}")
     return 0
 
