@@ -10,7 +10,9 @@ user's cache folder (``$OBJIMP_CACHE_DIR``, else ``$XDG_CACHE_HOME/objimp-jax``,
   so the scene), the arguments' shapes and dtypes, what the caller adds (experiment, horizon,
   solver ...), JAX's settings that change tracing, the versions of JAX, MuJoCo and MJX, and
   a hash of this package's own source and scene files. A changed config, scene, version or
-  line of code gives another key, never a stale program.
+  line of code gives another key, never a stale program. A file holds the output structure
+  as JSON data (:func:`objimp_jax._pytree.describe`; nothing in it is executed on reading)
+  beside the export; one that does not match its program is refused and traced again.
 * ``xla/``: JAX's persistent compilation cache, which skips XLA's compile of a program it
   has seen (keyed by JAX on the program and the device).
 
@@ -172,7 +174,7 @@ def program_key(name: str, in_tree: Any, leaves: list[Any], key_parts: dict[str,
 
     h = hashlib.sha256()
     h.update(name.encode())
-    h.update(pickle.dumps(in_tree))
+    h.update(pickle.dumps(in_tree))  # hashed only: the cache never loads a pickle
     avals = [(tuple(np.shape(x)), str(getattr(x, "dtype", type(x).__name__))) for x in leaves]
     h.update(json.dumps([avals, key_parts, environment(), options], sort_keys=True, default=str).encode())
     return h.hexdigest()[:32]
@@ -222,13 +224,10 @@ def compile_program(
     exported = out_tree = None
     if path.exists():
         try:
-            blob = path.read_bytes()
-            n = int.from_bytes(blob[:8], "little")
-            out_tree = pickle.loads(blob[8 : 8 + n])
-            exported = jax.export.deserialize(bytearray(blob[8 + n :]))
-        except Exception as e:  # a damaged or foreign file: trace again and replace it
-            warnings.warn(f"program cache: {path.name} unreadable ({type(e).__name__}); tracing again", stacklevel=2)
-            exported = None
+            exported, out_tree = _read_entry(path.read_bytes(), canon, leaves)
+        except Exception as e:  # a damaged, foreign or mismatched file: trace again and replace it
+            warnings.warn(f"program cache: {path.name} refused ({e}); tracing again", stacklevel=2)
+            exported = out_tree = None
     source = "cache" if exported is not None else "traced"
     if exported is None:
         trees: dict[str, Any] = {}
@@ -241,8 +240,7 @@ def compile_program(
         avals = [jax.ShapeDtypeStruct(np.shape(x), c) for x, c in zip(leaves, canon, strict=True)]
         exported = jax.export.export(jax.jit(flat))(*avals)
         out_tree = trees["out"]
-        tree_bytes = pickle.dumps(out_tree)
-        outputs.write_bytes(path, len(tree_bytes).to_bytes(8, "little") + tree_bytes + exported.serialize())
+        outputs.write_bytes(path, _entry(exported, out_tree))
 
     def call(*xs: Any) -> Any:
         return exe(*call_args(list(xs), canon))
@@ -251,6 +249,46 @@ def compile_program(
     lowered = jax.jit(exported.call).lower(*call_args(leaves, canon))
     exe = lowered.compile(compiler_options) if compiler_options else lowered.compile()
     return Program(name, source, t1 - t0, time.perf_counter() - t1, call, out_tree)
+
+
+MAGIC = b"objimp-program-1\n"
+
+
+def _entry(exported: Any, out_tree: Any) -> bytes:
+    """A cache file: :data:`MAGIC`, the length of the output structure's JSON description
+    (:func:`objimp_jax._pytree.describe`, 8 bytes), that description, the serialised export."""
+    from objimp_jax import _pytree
+
+    spec = json.dumps(_pytree.describe(out_tree)).encode()
+    if _pytree.rebuild(json.loads(spec)) != out_tree:
+        raise TypeError("the program's output structure does not survive its description")
+    return MAGIC + len(spec).to_bytes(8, "little") + spec + exported.serialize()
+
+
+def _read_entry(blob: bytes, canon: list[Any], leaves: list[Any]) -> tuple[Any, Any]:
+    """The export and output structure of a cache file, checked against the arguments'
+    shapes and dtypes and against the export's own outputs; ValueError where they differ.
+    Nothing in the file is executed on reading: the structure is data (no pickle), the
+    program StableHLO."""
+    import jax
+    import numpy as np
+
+    from objimp_jax import _pytree
+
+    if not blob.startswith(MAGIC):
+        raise ValueError("not a program file of this version")
+    blob = blob[len(MAGIC) :]
+    n = int.from_bytes(blob[:8], "little")
+    out_tree = _pytree.rebuild(json.loads(blob[8 : 8 + n].decode()))
+    exported = jax.export.deserialize(bytearray(blob[8 + n :]))
+    want = [(tuple(np.shape(x)), np.dtype(c)) for x, c in zip(leaves, canon, strict=True)]
+    have = [(tuple(a.shape), np.dtype(a.dtype)) for a in exported.in_avals]
+    if have != want:
+        raise ValueError("its arguments' shapes or dtypes differ from the call's")
+    if out_tree.num_leaves != len(exported.out_avals):
+        n_out = len(exported.out_avals)
+        raise ValueError(f"its output structure has {out_tree.num_leaves} leaves, the program {n_out}")
+    return exported, out_tree
 
 
 def call_args(leaves: list[Any], canon: list[Any]) -> list[Any]:

@@ -96,6 +96,93 @@ def test_a_program_takes_host_int64_arrays_in_float32_mode_traced_and_from_the_c
         jax.config.update("jax_enable_x64", previous)
 
 
+class _Touch:
+    """A pickle that, once loaded, creates a file: what a writer of a shared cache folder
+    could plant."""
+
+    def __init__(self, path: pathlib.Path):
+        self.path = path
+
+    def __reduce__(self):
+        return (pathlib.Path.touch, (self.path,))
+
+
+def _cached_program(tmp_path, monkeypatch):
+    import jax.numpy as jnp
+
+    monkeypatch.setenv("OBJIMP_CACHE_DIR", str(tmp_path / "cache"))
+    args = ({"a": jnp.arange(3.0), "b": (jnp.ones(2), None)},)
+    fn = lambda t: {"sum": t["a"].sum(), "pair": (t["a"] * 2, [t["b"][0] + 1])}  # noqa: E731
+    first = programs.compile_program("tree-test", fn, args)
+    (path,) = (tmp_path / "cache" / "programs").glob("tree-test-*")
+    return fn, args, first, path
+
+
+def _check(prog, args) -> None:
+    out = prog(*args)
+    assert set(out) == {"sum", "pair"} and float(out["sum"]) == 3.0
+    np.testing.assert_array_equal(np.asarray(out["pair"][1][0]), [2.0, 2.0])
+
+
+def test_the_program_cache_keeps_output_structures_as_data_and_reads_them_back(tmp_path, monkeypatch):
+    fn, args, first, path = _cached_program(tmp_path, monkeypatch)
+    blob = path.read_bytes()
+    assert blob.startswith(programs.MAGIC) and b"pickle" not in blob
+    n = int.from_bytes(blob[len(programs.MAGIC) : len(programs.MAGIC) + 8], "little")
+    spec = json.loads(blob[len(programs.MAGIC) + 8 : len(programs.MAGIC) + 8 + n])
+    assert spec["node"] == "dict" and spec["keys"] == ["pair", "sum"]
+    again = programs.compile_program("tree-test", fn, args)
+    assert (first.source, again.source) == ("traced", "cache")
+    _check(first, args)
+    _check(again, args)
+
+
+def _spec_and_rest(path: pathlib.Path) -> tuple[dict, bytes]:
+    blob = path.read_bytes()[len(programs.MAGIC) :]
+    n = int.from_bytes(blob[:8], "little")
+    return json.loads(blob[8 : 8 + n]), blob[8 + n :]
+
+
+def _write(path: pathlib.Path, spec_bytes: bytes, rest: bytes, magic: bytes = programs.MAGIC) -> None:
+    path.write_bytes(magic + len(spec_bytes).to_bytes(8, "little") + spec_bytes + rest)
+
+
+@pytest.mark.parametrize("tamper", ["pickle", "old-format-pickle", "extra-leaf", "foreign-class", "other-shapes"])
+def test_a_tampered_or_mismatched_cache_entry_is_refused_and_runs_nothing(tmp_path, monkeypatch, tamper):
+    """An entry is data only: a planted pickle is never loaded (the file it would create does
+    not appear), an output structure that does not match the program's outputs, a class that
+    is not one of the package's pytrees, or arguments of other shapes are refused; the program
+    is traced again, and right."""
+    import pickle
+
+    fn, args, _, path = _cached_program(tmp_path, monkeypatch)
+    spec, rest = _spec_and_rest(path)
+    marker = tmp_path / "planted"
+    if tamper == "pickle":
+        _write(path, pickle.dumps(_Touch(marker)), rest)
+    elif tamper == "old-format-pickle":  # the layout of earlier releases: length, pickle, export
+        payload = pickle.dumps(_Touch(marker))
+        path.write_bytes(len(payload).to_bytes(8, "little") + payload + rest)
+    elif tamper == "extra-leaf":
+        spec["children"][0]["children"].append("*")  # "pair": (x, [y]) -> (x, [y], z)
+        _write(path, json.dumps(spec).encode(), rest)
+    elif tamper == "foreign-class":
+        spec["children"][1] = {"node": "dataclass", "name": "os.system", "meta": [], "children": ["*"]}
+        _write(path, json.dumps(spec).encode(), rest)
+    else:  # the file of a program with other argument shapes, under this program's key
+        import jax.numpy as jnp
+
+        other = ({"a": jnp.arange(4.0), "b": (jnp.ones(2), None)},)
+        programs.compile_program("other-shape", fn, other)
+        (o,) = (tmp_path / "cache" / "programs").glob("other-shape-*")
+        path.write_bytes(o.read_bytes())
+    with pytest.warns(UserWarning, match="refused"):
+        prog = programs.compile_program("tree-test", fn, args)
+    assert prog.source == "traced" and not marker.exists()
+    _check(prog, args)
+    assert programs.compile_program("tree-test", fn, args).source == "cache"  # the entry was written again
+
+
 def test_a_failed_write_leaves_nothing(tmp_path):
     with pytest.raises(RuntimeError), outputs.atomic_path(tmp_path / "v.mp4") as tmp:
         tmp.write_bytes(b"half")
