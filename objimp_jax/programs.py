@@ -256,11 +256,11 @@ MAGIC = b"objimp-program-1\n"
 
 def _entry(exported: Any, out_tree: Any) -> bytes:
     """A cache file: :data:`MAGIC`, the length of the output structure's JSON description
-    (:func:`objimp_jax._pytree.describe`, 8 bytes), that description, the serialised export."""
-    from objimp_jax import _pytree
+    (``_pytree.describe``, 8 bytes), that description, the serialised export."""
+    from objimp_jax._pytree import describe, rebuild
 
-    spec = json.dumps(_pytree.describe(out_tree)).encode()
-    if _pytree.rebuild(json.loads(spec)) != out_tree:
+    spec = json.dumps(describe(out_tree)).encode()
+    if rebuild(json.loads(spec)) != out_tree:
         raise TypeError("the program's output structure does not survive its description")
     return MAGIC + len(spec).to_bytes(8, "little") + spec + exported.serialize()
 
@@ -273,13 +273,13 @@ def _read_entry(blob: bytes, canon: list[Any], leaves: list[Any]) -> tuple[Any, 
     import jax
     import numpy as np
 
-    from objimp_jax import _pytree
+    from objimp_jax._pytree import rebuild
 
     if not blob.startswith(MAGIC):
         raise ValueError("not a program file of this version")
     blob = blob[len(MAGIC) :]
     n = int.from_bytes(blob[:8], "little")
-    out_tree = _pytree.rebuild(json.loads(blob[8 : 8 + n].decode()))
+    out_tree = rebuild(json.loads(blob[8 : 8 + n].decode()))
     exported = jax.export.deserialize(bytearray(blob[8 + n :]))
     want = [(tuple(np.shape(x)), np.dtype(c)) for x, c in zip(leaves, canon, strict=True)]
     have = [(tuple(a.shape), np.dtype(a.dtype)) for a in exported.in_avals]

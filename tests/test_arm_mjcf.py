@@ -99,6 +99,7 @@ def puma_terms(puma, states):
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("quantity", ["M", "h", "J", "jd", "p", "R"])
 def test_on_the_puma_the_mjcf_model_is_the_dh_model(puma_terms, quantity):
     """M, bias, J, J̇q̇ and fk at 12 random states of both arms, float64."""
@@ -138,6 +139,7 @@ def small():
     return m, m_arm, arm_mjcf.from_model(m_arm, [5.0, 4.0, 3.0], dtype=jnp.float64)
 
 
+@pytest.mark.slow
 def test_every_function_is_the_c_engines_on_a_small_arm(small):
     """fk, body_jacobian, jacobian_and_jdot_qdot, jdot_qdot, mass_matrix, bias, gravity,
     rnea (with and without gravity), link_poses and dynamics_terms, one compiled program,
@@ -200,6 +202,7 @@ def test_every_function_is_the_c_engines_on_a_small_arm(small):
     assert m_arm.nbody == 4  # world, l1, l2, l3: base and hand fused
 
 
+@pytest.mark.slow
 def test_a_float32_model_computes_in_float32(small):
     """In float32 (with x64 off, as MJX in float32 wants) every output is float32 and
     close to the float64 one."""
@@ -251,6 +254,7 @@ def test_the_copy_holds_the_arm_only_with_its_tendon_armature(puma):
     )
 
 
+@pytest.mark.slow
 def test_the_law_runs_on_either_model_without_recompiling(puma, states):
     """The arm module on the MJCF and the lumped-DH models gives the same torques; a
     second state does not compile again."""

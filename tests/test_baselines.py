@@ -77,6 +77,7 @@ def _close(a, b, tol=1e-9):
 # --- one compiled module for every variant --------------------------------------------
 
 
+@pytest.mark.slow
 def test_per_world_variant_runs_each_worlds_own_module_in_one_batch():
     """Gains of every variant, made ``per_world`` and stacked, run under one ``vmap``; each
     world's outputs and state equal that variant's own (static) module."""

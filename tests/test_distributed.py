@@ -44,6 +44,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_processes_split_the_chunks_and_merge_the_same_results(tmp_path):
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     port = str(_free_port())

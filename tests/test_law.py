@@ -279,6 +279,7 @@ def test_external_force_estimate_recovers_the_true_wrench(mode):
 # --- the internal-force PI (choice 6) -----------------------------------------------------
 
 
+@pytest.mark.slow
 def test_internal_force_measurement_and_clamped_integral():
     rng = np.random.default_rng(7)
     gs = bar_grasps()
@@ -364,6 +365,7 @@ def _module_fn(gs, meas, cmd, state):
     return f
 
 
+@pytest.mark.slow
 def test_object_module_gradients_match_finite_differences():
     rng = np.random.default_rng(8)
     gs = bar_grasps()
@@ -401,6 +403,7 @@ def test_float32_and_float64_agree():
     np.testing.assert_allclose(out32.F_wrist_d, out64.F_wrist_d, atol=2e-5 * scale)
 
 
+@pytest.mark.slow
 def test_jit_does_not_recompile_and_vmap_equals_loop():
     rng = np.random.default_rng(10)
     gs = bar_grasps()

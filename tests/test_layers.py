@@ -168,6 +168,7 @@ def wheel(tmp_path_factory) -> pathlib.Path:
     return w
 
 
+@pytest.mark.slow
 def test_the_wheel_installs_one_top_level_package_with_its_data(wheel):
     names = zipfile.ZipFile(wheel).namelist()
     tops = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
@@ -187,6 +188,7 @@ def test_the_wheel_installs_one_top_level_package_with_its_data(wheel):
         assert zipfile.ZipFile(wheel).read(top_level[0]).decode().split() == ["objimp_jax"]
 
 
+@pytest.mark.slow
 def test_the_installed_wheel_finds_its_scenes_and_not_the_folder_names(wheel, tmp_path):
     site = tmp_path / "site"
     subprocess.run(

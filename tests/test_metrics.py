@@ -108,6 +108,7 @@ def _world_grasp_matrix(p_o, p_w, R_wg, S):
     return np.concatenate(blocks, axis=1) @ S
 
 
+@pytest.mark.slow
 def test_internal_force_metric_is_the_error_from_the_commanded_one_for_every_grasp_type():
     """Hands that carry a load and squeeze exactly as commanded have no internal-force
     error (their internal part is the command's null-space part, which the metric reads

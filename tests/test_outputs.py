@@ -315,6 +315,7 @@ def test_a_run_too_large_for_memory_is_one_line_and_writes_nothing(tmp_path, cap
     assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]
 
 
+@pytest.mark.slow
 def test_the_cli_starts_without_mjx_lines_and_names_its_backends_with_v(tmp_path):
     """regression: every command printed ``Failed to import warp: No module named 'warp'``
     and the same for ``mujoco_warp``."""

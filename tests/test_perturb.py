@@ -67,6 +67,7 @@ def test_quat_exp_is_the_rotation_of_its_vector():
     np.testing.assert_array_equal(perturb.quat_exp(jnp.zeros(3)), [1.0, 0.0, 0.0, 0.0])
 
 
+@pytest.mark.slow
 def test_com_shift_moves_the_plants_centre_of_mass_not_the_controllers(scene, mx):
     offset = jnp.array([0.01, -0.02, 0.005])
     mx_p = perturb.shift_com(mx, scene, offset)

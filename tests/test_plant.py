@@ -7,6 +7,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from objimp_jax import plant, rollout
 from objimp_jax.experiments import paper
@@ -36,6 +37,7 @@ def test_noise_has_the_stated_bias_and_spread():
     np.testing.assert_array_equal(np.asarray(again.F_wrist), F)  # deterministic for a key
 
 
+@pytest.mark.slow
 def test_biased_sensors_move_the_controller_not_the_records():
     """A 2 N bias on both wrist sensors along their z: the controller believes in an
     external force and moves the bar, but the recorded hand wrenches are the simulator's:

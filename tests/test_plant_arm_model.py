@@ -51,6 +51,7 @@ def test_a_seven_joint_arm_is_refused(tmp_path):
         load_scene_file(path)
 
 
+@pytest.mark.slow
 def test_the_held_start_of_a_moved_grasp_is_the_same_with_either_model():
     """perturb.held_home solves the arms' kinematics with the controller's model type."""
     scenes = [load_scene("dual_bar", arm_model=k) for k in ("dh", "mjcf")]

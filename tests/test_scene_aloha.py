@@ -170,6 +170,7 @@ def test_the_arm_model_is_mujocos_own_on_the_plant(bar_scene, arm_terms):
     assert max(worst.values()) < TOL, worst
 
 
+@pytest.mark.slow
 def test_gravity_at_home_is_held_within_the_torque_limits(scene, arm_terms):
     """Each arm's gravity torque (the controller's model) plus half the bar's weight
     through its sensor frame: inside the servos' stall torques, and it holds the plant

@@ -314,6 +314,7 @@ def _all_types_short_run():
     return scene, task, rollout.run_c(scene, ctrl, task, timing, n)
 
 
+@pytest.mark.slow
 def test_law_holds_the_plate_with_every_grasp_type():
     """The unchanged law, grasp set from the scene: the plate starts down its path within
     figure 4's bounds (internal force of the transmitted components), and each contact
@@ -376,6 +377,7 @@ PUSH_RAMP_S = 0.1  # the push builds up over this (tri-frictionless-push's own: 
 PUSH_TOL_N = 0.01  # measured: within 3.3e-3 N of 10/3 N from 0.15 s on, PI on or off
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("pi", [True, False], ids=["pi", "no_pi"])
 def test_regression_frictionless_push_settles_at_two_thirds_of_its_command(pi):
     """Issue 17, solved by hand: the frictionless hand c is commanded to push with 5 N
@@ -412,6 +414,7 @@ def test_regression_frictionless_push_settles_at_two_thirds_of_its_command(pi):
     assert bool(m["pass_int_force"]) and bool(m["pass_pos_err"])
 
 
+@pytest.mark.slow
 def test_regression_frictionless_hand_sliding_along_its_contact_is_no_divergence():
     """A frictionless hand may slide along the contact plane (in a 3 cm descent in 0.3 s it
     lags its grasp point by 8 mm, about the plate's peak speed over the null-space damping,

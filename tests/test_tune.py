@@ -402,6 +402,7 @@ class _StandIn(__import__("tuning.evaluate", fromlist=["Problem"]).Problem):
         return {**self._out(np.asarray(J)), "jac": np.asarray(jac)}
 
 
+@pytest.mark.slow
 def test_tune_pipeline_writes_its_outputs_and_tunes(tmp_path, monkeypatch):
     import tomllib
 
@@ -451,6 +452,7 @@ def test_tune_pipeline_writes_its_outputs_and_tunes(tmp_path, monkeypatch):
     assert (tmp_path / "both.png").read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.slow
 def test_tune_reports_the_worlds_no_controller_can_pass_apart_with_their_oracle(tmp_path, monkeypatch):
     """A contact task whose wrist sensors are biased by up to 1 N: the worlds whose biases
     add up past the contact-force tolerance are counted apart on the training and held-out
