@@ -53,6 +53,7 @@ def _name(cls: type) -> str:
 
 
 _CONTAINERS = {tuple: "tuple", list: "list", type(None): "None"}
+_CONTAINER_OF = {v: k for k, v in _CONTAINERS.items()}
 _SCALARS = (str, int, float, bool, type(None))
 
 
@@ -104,9 +105,8 @@ def rebuild(spec: Any) -> Any:
     if not isinstance(spec, dict) or not isinstance(spec.get("children"), list):
         raise ValueError(f"not a pytree description: {str(spec)[:80]}")
     node = spec.get("node")
-    kinds = {v: k for k, v in _CONTAINERS.items()}
-    if node in kinds:
-        nd = (kinds[node], None)
+    if node in _CONTAINER_OF:
+        nd = (_CONTAINER_OF[node], None)
     elif node == "dict":
         keys = spec.get("keys")
         if not isinstance(keys, list) or not all(isinstance(k, str) for k in keys):

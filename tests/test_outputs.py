@@ -124,12 +124,17 @@ def _check(prog, args) -> None:
     np.testing.assert_array_equal(np.asarray(out["pair"][1][0]), [2.0, 2.0])
 
 
+def _spec_and_rest(path: pathlib.Path) -> tuple[dict, bytes]:
+    blob = path.read_bytes()[len(programs.MAGIC) :]
+    n = int.from_bytes(blob[:8], "little")
+    return json.loads(blob[8 : 8 + n]), blob[8 + n :]
+
+
 def test_the_program_cache_keeps_output_structures_as_data_and_reads_them_back(tmp_path, monkeypatch):
     fn, args, first, path = _cached_program(tmp_path, monkeypatch)
     blob = path.read_bytes()
     assert blob.startswith(programs.MAGIC) and b"pickle" not in blob
-    n = int.from_bytes(blob[len(programs.MAGIC) : len(programs.MAGIC) + 8], "little")
-    spec = json.loads(blob[len(programs.MAGIC) + 8 : len(programs.MAGIC) + 8 + n])
+    spec, _ = _spec_and_rest(path)
     assert spec["node"] == "dict" and spec["keys"] == ["pair", "sum"]
     again = programs.compile_program("tree-test", fn, args)
     assert (first.source, again.source) == ("traced", "cache")
@@ -137,14 +142,8 @@ def test_the_program_cache_keeps_output_structures_as_data_and_reads_them_back(t
     _check(again, args)
 
 
-def _spec_and_rest(path: pathlib.Path) -> tuple[dict, bytes]:
-    blob = path.read_bytes()[len(programs.MAGIC) :]
-    n = int.from_bytes(blob[:8], "little")
-    return json.loads(blob[8 : 8 + n]), blob[8 + n :]
-
-
-def _write(path: pathlib.Path, spec_bytes: bytes, rest: bytes, magic: bytes = programs.MAGIC) -> None:
-    path.write_bytes(magic + len(spec_bytes).to_bytes(8, "little") + spec_bytes + rest)
+def _write(path: pathlib.Path, spec_bytes: bytes, rest: bytes) -> None:
+    path.write_bytes(programs.MAGIC + len(spec_bytes).to_bytes(8, "little") + spec_bytes + rest)
 
 
 @pytest.mark.parametrize("tamper", ["pickle", "old-format-pickle", "extra-leaf", "foreign-class", "other-shapes"])
