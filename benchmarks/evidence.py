@@ -42,7 +42,7 @@ from typing import Any, ClassVar
 import jax
 import numpy as np
 
-from objimp_jax import backends, outputs
+from objimp_jax import backends, outputs, programs
 from objimp_jax.bench.common import device_name, log, now
 from objimp_jax.errors import ObjimpError
 
@@ -152,7 +152,7 @@ def commit() -> str | None:
 
 
 def _from_cache(records: list[dict[str, Any]]) -> dict[str, int]:
-    out = {"traced": 0, "cache": 0}
+    out = {"traced": 0, "cache": 0, "memory": 0}
     for r in records:
         out[r["source"]] = out.get(r["source"], 0) + 1
     return out
@@ -237,6 +237,7 @@ def part_montecarlo(ctx: dict[str, Any]) -> dict[str, Any]:
         idx = np.arange(min(chunk, cfg.n_worlds))
         draws = [montecarlo.sample_world(cfg, runner.scene.k, int(w)) for w in idx]
         args = runner.program_args(*montecarlo.world_batch(cfg, runner, runner.controller(), draws, idx))
+        programs.forget()  # what a second run of the command, a new process, would read
         t = now()
         prog = runner.compile(args)
         doc["second_compile"] = {**prog.record(), "wall_s": now() - t}
@@ -452,7 +453,6 @@ def run_evidence(
 ) -> dict[str, Any]:
     """Run the parts (see the module docstring) into ``out`` within ``budget_s`` seconds from
     this call; returns ``evidence.json``'s document."""
-    from objimp_jax import programs
     from objimp_jax.experiments import batched
 
     t0 = now()

@@ -16,9 +16,14 @@ user's cache folder (``$OBJIMP_CACHE_DIR``, else ``$XDG_CACHE_HOME/objimp-jax``,
 * ``xla/``: JAX's persistent compilation cache, which skips XLA's compile of a program it
   has seen (keyed by JAX on the program and the device).
 
+A program is also kept for the rest of the process: a second request for the same key (a
+job run again from Python, the next command of a script, a test) calls the executable it
+already has (``source`` ``"memory"``) instead of reading both caches again (reading a
+gradient program's XLA executable back costs seconds); :func:`forget` drops them.
+
 :func:`compile_program` returns a :class:`Program` that says where it came from
-(``source`` is ``"traced"`` or ``"cache"``). Programs whose inputs are spread over several
-devices are traced each time (the XLA cache still applies).
+(``source`` is ``"traced"``, ``"cache"`` or ``"memory"``). Programs whose inputs are spread
+over several devices are traced each time (the XLA cache still applies).
 """
 
 from __future__ import annotations
@@ -131,8 +136,8 @@ class Program:
 
     Attributes:
       name: what it is, for messages.
-      source: ``"traced"`` (traced and lowered in this process) or ``"cache"`` (read from
-        the program cache).
+      source: ``"traced"`` (traced and lowered in this process), ``"cache"`` (read from
+        the program cache) or ``"memory"`` (compiled earlier in this process).
       trace_s: s spent tracing (or reading the traced program from the cache).
       compile_s: s spent in XLA's compile (or reading it from JAX's cache).
     """
@@ -158,6 +163,16 @@ class Program:
     def record(self) -> dict[str, Any]:
         """Where the program came from and what it cost, for a run's JSON."""
         return {"name": self.name, "source": self.source, "trace_s": self.trace_s, "compile_s": self.compile_s}
+
+
+# The programs of this process by cache folder and key: (executable, output structure).
+_IN_PROCESS: dict[tuple[str, str], tuple[Callable[..., Any], Any]] = {}
+
+
+def forget() -> None:
+    """Drop the programs this process holds: the next request reads the caches again, as a
+    new process would."""
+    _IN_PROCESS.clear()
 
 
 def _spread_over_devices(leaves: list[Any]) -> bool:
@@ -220,6 +235,9 @@ def compile_program(
     canon = [jax.dtypes.canonicalize_dtype(x.dtype if hasattr(x, "dtype") else np.asarray(x).dtype) for x in leaves]
     key = program_key(name, in_tree, leaves, key_parts or {}, compiler_options)
     path = root / "programs" / f"{name}-{key}.jaxexport"
+    held = _IN_PROCESS.get((str(root), key))
+    if held is not None:
+        return Program(name, "memory", 0.0, 0.0, *held)
     t0 = time.perf_counter()
     exported = out_tree = None
     if path.exists():
@@ -248,6 +266,7 @@ def compile_program(
     t1 = time.perf_counter()
     lowered = jax.jit(exported.call).lower(*call_args(leaves, canon))
     exe = lowered.compile(compiler_options) if compiler_options else lowered.compile()
+    _IN_PROCESS[(str(root), key)] = (call, out_tree)
     return Program(name, source, t1 - t0, time.perf_counter() - t1, call, out_tree)
 
 

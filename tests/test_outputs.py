@@ -88,7 +88,9 @@ def test_a_program_takes_host_int64_arrays_in_float32_mode_traced_and_from_the_c
     jax.config.update("jax_enable_x64", False)
     try:
         for i in (idx, dev_idx):
-            progs = [programs.compile_program("int64-arg", lambda x, i: x[i], (x, i)) for _ in range(2)]
+            progs = [programs.compile_program("int64-arg", lambda x, i: x[i], (x, i))]
+            programs.forget()  # the second as a new process would get it
+            progs.append(programs.compile_program("int64-arg", lambda x, i: x[i], (x, i)))
             assert progs[1].source == "cache"
             for p in progs:
                 np.testing.assert_array_equal(np.asarray(p(x, i)), [30.0, 10.0, 20.0])
@@ -136,10 +138,13 @@ def test_the_program_cache_keeps_output_structures_as_data_and_reads_them_back(t
     assert blob.startswith(programs.MAGIC) and b"pickle" not in blob
     spec, _ = _spec_and_rest(path)
     assert spec["node"] == "dict" and spec["keys"] == ["pair", "sum"]
+    held = programs.compile_program("tree-test", fn, args)
+    programs.forget()
     again = programs.compile_program("tree-test", fn, args)
-    assert (first.source, again.source) == ("traced", "cache")
-    _check(first, args)
-    _check(again, args)
+    assert (first.source, held.source, again.source) == ("traced", "memory", "cache")
+    assert held.total_s == 0.0
+    for prog in (first, held, again):
+        _check(prog, args)
 
 
 def _write(path: pathlib.Path, spec_bytes: bytes, rest: bytes) -> None:
@@ -175,10 +180,12 @@ def test_a_tampered_or_mismatched_cache_entry_is_refused_and_runs_nothing(tmp_pa
         programs.compile_program("other-shape", fn, other)
         (o,) = (tmp_path / "cache" / "programs").glob("other-shape-*")
         path.write_bytes(o.read_bytes())
+    programs.forget()  # a new process, which finds the file as it was left
     with pytest.warns(UserWarning, match="refused"):
         prog = programs.compile_program("tree-test", fn, args)
     assert prog.source == "traced" and not marker.exists()
     _check(prog, args)
+    programs.forget()
     assert programs.compile_program("tree-test", fn, args).source == "cache"  # the entry was written again
 
 

@@ -9,7 +9,6 @@ import contextlib
 import csv
 import io
 import json
-import os
 import re
 import subprocess
 import sys
@@ -167,22 +166,21 @@ def test_replay_is_its_monte_carlo_world(mc_run, tmp_path, capsys):
     info = json.loads((out / "replay.json").read_text())
     assert info["world"] == worst["world"] and info["parameters"] == worst["parameters"]
     assert capsys.readouterr().out.startswith("replay: ")
-    # A fresh process, with a program cache of its own (it compiles the replay itself),
-    # replays the same world to the same metrics: the worst file alone carries all the
-    # world needs.
+    # A fresh process replays the same world from the worst file alone, with the replay
+    # program this process compiled (the session's program cache). Alone this test's fresh
+    # replay equals the Monte Carlo row exactly; within a full suite run it reads 2.0e-6 N
+    # off it in the grasp-line internal force (the worst world has wrist noise; the same
+    # program, so an input of this long-lived process differs): four times that for the
+    # internal wrench.
     fresh = tmp_path / "fresh"
-    env = {**os.environ, "OBJIMP_CACHE_DIR": str(tmp_path / "cache")}
     r = subprocess.run(
         [sys.executable, "-m", "objimp_jax.cli", "replay", str(out_a / "worst_1.json"), "--out", str(fresh)],
-        capture_output=True, text=True, env=env, timeout=600,
+        capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert r.returncode == 0 and r.stdout.startswith("replay: "), r.stderr[-2000:]
     again = json.loads((fresh / "metrics.json").read_text())
+    assert again["program"]["source"] == "cache"
     got2 = batched.flat_columns({k: np.asarray([v]) for k, v in again["metrics"].items()})
-    # Alone this test's fresh replay equals the Monte Carlo row exactly; within a full suite
-    # run the session's worker compiled the row's program under other settings, and the
-    # fresh process read 2.0e-6 N off it in the grasp-line internal force (the worst world
-    # has wrist noise): four times that for the internal wrench.
     for k, v in worst["metrics"].items():
         if k != "pass" and not isinstance(v, bool):
             tol = max(_rounding(k, v), 8e-6) if k.startswith("int_") else _rounding(k, v)
