@@ -55,6 +55,7 @@ def precision(name: str):
 
 @functools.cache
 def batched_program(
+    x64: bool,
     scene_name: str,
     coulomb_scale: float,
     timing: rollout.Timing,
@@ -66,7 +67,9 @@ def batched_program(
 ):
     """The jitted, vmapped rollout of one world returning its metrics against ``bounds``;
     the task is shared by every world, or (``task_per_world``) batched with them, so that
-    worlds of different moves of one scene and horizon run in one call."""
+    worlds of different moves of one scene and horizon run in one call. ``x64``: JAX's x64
+    mode, in which the scene's nominal models are built and become the program's constants
+    (a scene loaded in float32 would round a float64 run's models)."""
     scene = plant.load_scene(scene_name, coulomb_scale=coulomb_scale)
     run = rollout.make_mjx_rollout(scene, timing, n_windows)
 
@@ -102,7 +105,14 @@ class Runner:
         self.world_bytes = world_bytes(self.n_windows, scene.k, dtype, state)
         chunk_size(1, 1, self.world_bytes)  # refuses a horizon that does not fit the device before anything is built
         self.scene, self._fn, self._exe = batched_program(
-            exp.scene, exp.coulomb_scale, self.timing, self.n_windows, exp.kind, latency, bounds=exp.bounds
+            bool(jax.config.jax_enable_x64),
+            exp.scene,
+            exp.coulomb_scale,
+            self.timing,
+            self.n_windows,
+            exp.kind,
+            latency,
+            bounds=exp.bounds,
         )
         self.task = paper.build_task(exp, self.scene, dtype)
         self.mx = solvers.apply_solver(mx, exp.solver)

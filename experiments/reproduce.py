@@ -55,7 +55,7 @@ def run_experiment(
     if solver is not None:
         exp = dataclasses.replace(exp, solver=solvers.check_solver(solver))
     timing = paper.timing_for(exp)
-    scene, _ = _compiled(exp.scene, exp.coulomb_scale, timing, exp.duration, engine)
+    scene, _ = _compiled(bool(jax.config.jax_enable_x64), exp.scene, exp.coulomb_scale, timing, exp.duration, engine)
     n_windows = round(exp.duration / (timing.arm_every * scene.dt))
     t_start = time.perf_counter()
     if engine == "mjx":
@@ -91,7 +91,9 @@ def mjx_program(exp: paper.Experiment, dtype: Any = jnp.float64) -> tuple[progra
     scene and duration (fig4 and fig4-rot); ``source`` is ``"memory"`` where it was.
     """
     timing = paper.timing_for(exp)
-    scene, (fn, executables) = _compiled(exp.scene, exp.coulomb_scale, timing, exp.duration, "mjx")
+    scene, (fn, executables) = _compiled(
+        bool(jax.config.jax_enable_x64), exp.scene, exp.coulomb_scale, timing, exp.duration, "mjx"
+    )
     n_windows = round(exp.duration / (timing.arm_every * scene.dt))
     ctrl = rollout.nominal_controller(scene, paper.make_gains(exp, scene, dtype=dtype), timing, dtype)
     task = paper.build_task(exp, scene, dtype)
@@ -107,9 +109,11 @@ def mjx_program(exp: paper.Experiment, dtype: Any = jnp.float64) -> tuple[progra
 
 
 @functools.cache
-def _compiled(scene_name: str, coulomb_scale: float, timing: rollout.Timing, duration: float, engine: str):
+def _compiled(x64: bool, scene_name: str, coulomb_scale: float, timing: rollout.Timing, duration: float, engine: str):
     """The scene, the jitted rollout and its compiled executables (by argument structure),
-    shared by experiments with the same scene and length: fig4 and fig4-rot compile once."""
+    shared by experiments with the same scene and length: fig4 and fig4-rot compile once.
+    ``x64``: JAX's x64 mode, in which the scene's models are built (see
+    :func:`objimp_jax.experiments.batched.batched_program`)."""
     scene = load_scene(scene_name, coulomb_scale=coulomb_scale)
     n_windows = round(duration / (timing.arm_every * scene.dt))
     fn = (rollout.make_mjx_rollout(scene, timing, n_windows), {}) if engine == "mjx" else None

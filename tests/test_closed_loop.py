@@ -186,3 +186,24 @@ def test_float32_production_path_agrees_with_float64_within_its_measured_gap():
     again = shared.batch("float64")
     for k, v in b64.items():
         np.testing.assert_array_equal(again[k], v, err_msg=k)
+
+
+def test_a_float64_run_after_a_float32_one_has_float64_models():
+    """regression: the batched program's scene was cached by name alone, so a float64 run
+    made after a float32 one in the same process took the float32 scene: its arm and object
+    models rounded to float32 became the program's constants (an internal force 2e-6 N off
+    a fresh process's, and the program cache handed such a program to other processes)."""
+    from objimp_jax.experiments import batched
+
+    exp = shared.experiment("fig4")
+    with batched.precision("float32") as dtype:
+        first = batched.Runner(exp, dtype)
+    with batched.precision("float64") as dtype:
+        runner = batched.Runner(exp, dtype)
+        fresh = plant.load_scene(exp.scene, coulomb_scale=exp.coulomb_scale)
+    assert {str(x.dtype) for x in jax.tree_util.tree_leaves(first.scene.arm_params)} == {"float32"}
+    for tree in ("arm_params", "obj_params"):
+        got, want = (jax.tree_util.tree_leaves(getattr(s, tree)) for s in (runner.scene, fresh))
+        assert all(a.dtype == jnp.float64 for a in got)
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

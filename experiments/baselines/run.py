@@ -214,6 +214,7 @@ def _gpu_program(pairs: list[tuple[str, int, Any, str]], n_mc: int, dtype) -> _P
         parts = [(p[0].replace(gains=per_world_variant(p[0].gains)), *p[1:]) for p in parts]
     exp0 = pairs[0][2]
     _, fn, _ = batched.batched_program(
+        bool(jax.config.jax_enable_x64),
         exp0.scene,
         exp0.coulomb_scale,
         runner.timing,
