@@ -21,7 +21,9 @@ import time
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.slow  # objimp bench --quick in a subprocess
+# objimp bench --quick in a subprocess; its tune part compiles the programs of test_tune_gradient.py,
+# which runs after it on the same worker (one xdist group) and reads them from the program cache.
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("tune_programs")]
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PARTS = ("bench", "montecarlo", "sweep", "tune")

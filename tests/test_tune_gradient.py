@@ -1,49 +1,70 @@
 """The forward-mode gradient of the tuning objective through the MJX closed loop, against
-central finite differences of the same objective (float64, a very short horizon), with
-the one-Newton-step solver the demo tunes with (its compile is the cheapest; the default
-solver's ``while_loop`` path was checked the same way, see ``tuning/README.md``); then a
-real ``objimp tune`` of the same problem, whose gradient program is this module's (one
-compile for both), improving its objective through MJX."""
+central finite differences of the same objective (float64, a very short horizon), then real
+``objimp tune`` runs of the same problem improving its objective through MJX.
+
+The problem is the tune part of ``objimp bench --evidence --rehearsal``: the GPU config
+``tune_fig4_gpu.toml`` (six gains, the lab's uncertainty model with its actuation delay and
+jitter, the object board's lag, the margin objective, one Newton step) on 10 ms and two
+worlds. Its programs are the rehearsal's, compiled once for both: this module and
+``test_bench.py`` share an ``xdist_group``, so that one worker runs them one after the other
+and the second reads the first's programs from the session's program cache.
+"""
 
 from __future__ import annotations
 
-import dataclasses
+import copy
+import tomllib
 
 import numpy as np
 import pytest
 
-from objimp_jax import programs
-from objimp_jax.experiments import batched, config, montecarlo, paper
-from objimp_jax.plant import load_scene
-from objimp_jax.tuning import evaluate, objective, space
+from objimp_jax.bench import evidence
+from objimp_jax.experiments import batched
+from objimp_jax.tuning import config as tune_config
+from objimp_jax.tuning import objective, tune
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("tune_programs")]
 
-RAW = dict(
-    experiment="fig4", duration=0.01, precision="float64", chunk=2, n_worlds=2, seed=3, solver="newton1",
-    move=dict(dp=[0.0, 0.0, -0.005], t0=0.0, T=0.01),
-    uncertain=dict(object_mass_scale=dict(low=0.8, high=1.3), wrench_std=dict(low=0.0, high=0.5)),
-)  # fmt: skip
-NAMES = ["kp_trans", "kv_trans", "q_weights"]
+RAW = evidence.raw_config("tune", rehearsal=True)
+CFG = tune_config.parse_tune(copy.deepcopy(RAW), "the rehearsal's tune config")
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return str(v).lower()
+    if isinstance(v, str):
+        return '"' + v + '"'
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    return repr(v)
+
+
+def toml_text(raw: dict) -> str:
+    """``raw`` (a parsed config) as TOML: top-level tables as tables, deeper ones inline."""
+    lines = [f"{k} = {_toml_value(v)}" for k, v in raw.items() if not isinstance(v, dict)]
+    for k, v in raw.items():
+        if isinstance(v, dict):
+            lines += [f"[{k}]", *(f"{kk} = {_toml_value(vv)}" for kk, vv in v.items())]
+    return "\n".join(lines) + "\n"
+
+
+TUNE_CONFIG = toml_text(RAW)
+
+
+def test_the_config_text_is_the_rehearsals_config():
+    assert tune_config.parse_tune(tomllib.loads(TUNE_CONFIG), "text") == CFG
 
 
 @pytest.fixture(scope="module")
 def problem():
     with batched.precision("float64") as dtype:
-        mc = config.parse_montecarlo(RAW)
-        exp = config.experiment_of(mc.common)
-        gains = {**exp.gains, "kp": 300.0, "kv": 5.0, "q_weights": (1.0, 2.0)}
-        exp = dataclasses.replace(exp, gains=gains, solver="newton1")
-        scene = load_scene(exp.scene, coulomb_scale=exp.coulomb_scale)
-        base = paper.make_gains(exp, scene, dtype=dtype)
-        sp = space.make_space(NAMES, scene.grasps)
-        spec = objective.ObjectiveSpec(temperature=0.05)
-        assert exp.solver == "newton1"
-        prob = evaluate.Problem(exp, dtype, sp, spec, base, programs.FAST_COMPILER_OPTIONS)
-        draws = [montecarlo.sample_world(mc, scene.k, w) for w in range(2)]
-        worlds = montecarlo.world_batch(mc, prob.runner, prob.runner.controller(), draws, np.arange(2))
-        theta = sp.theta_of(base)
-        yield prob, worlds, theta, prob.value_and_jacobian(theta, worlds)
+        su = tune.setup(CFG, dtype)
+        prob = su.problem
+        assert prob.exp.solver == "newton1" and prob.latency and prob.timing.object_lag == 1
+        worlds = su.batch(range(CFG.n_train), CFG.mc)  # the tune's training worlds
+        yield prob, worlds, su.theta0, prob.value_and_jacobian(su.theta0, worlds)
 
 
 def test_forward_gradient_matches_central_differences(problem):
@@ -58,19 +79,20 @@ def test_forward_gradient_matches_central_differences(problem):
                 prob.value_and_jacobian(theta + e, worlds)["J"] - prob.value_and_jacobian(theta - e, worlds)["J"]
             ) / (2 * h)
     assert np.all(np.isfinite(r["jac"])) and np.abs(fd).max() > 1e-2  # the objective does depend on the gains
-    # Every entry within 2e-5 of the world's largest partial derivative (measured: 4e-6; the
-    # finite differences themselves carry ~1e-6 of truncation and solver residue).
+    # Every entry within 2e-5 of the world's largest partial derivative (measured: 7.4e-6 and
+    # 4.5e-6 on the two worlds; the finite differences carry truncation and solver residue).
     tol = 2e-5 * np.abs(fd).max(axis=1, keepdims=True)
     assert np.all(np.abs(r["jac"] - fd) <= tol)
     # The two worlds differ (object mass, noise), and so do their gradients.
     assert not np.allclose(r["jac"][0], r["jac"][1], rtol=1e-3)
 
 
-def test_surrogate_bounds_the_true_peak_of_the_rollout(problem):
+def test_soft_peaks_bound_the_true_peak_and_the_components_are_margin_shortfalls(problem):
     prob, _, _, r = problem
     n_terms = prob.n_windows * (3 + 2 * 6)  # position (3), internal force and moment (2 arms x 6)
-    assert np.all(r["J"] >= r["peak"] - 1e-12)
-    assert np.all(r["J"] <= r["peak"] + prob.spec.temperature * np.log(n_terms) + 1e-12)
+    tau = prob.spec.temperature
+    assert np.all(r["soft_peak"] >= r["peak"] - 1e-12)
+    assert np.all(r["soft_peak"] <= r["peak"] + tau * np.log(n_terms) + 1e-12)
     # The true metrics ride along: the normalised peak is the worst bounded quantity.
     m = r["metrics"]
     worst = np.maximum(
@@ -78,42 +100,11 @@ def test_surrogate_bounds_the_true_peak_of_the_rollout(problem):
         np.maximum(np.max(m["int_force_max_N"], -1), np.max(m["int_moment_max_Nm"], -1)),
     )
     np.testing.assert_allclose(r["peak"], worst, rtol=1e-5)
-    assert not np.any(m["pass"])  # kp = 300 misses the 1 mm bound already in 10 ms
-
-
-# The same problem as a config of objimp tune: start gains, move, worlds, tuned names,
-# objective, solver and compile setting as above (so its gradient program is the one
-# compiled for the fixture), two iterations (one step, then the measurement), no search.
-TUNE_CONFIG = """
-experiment = "fig4"
-duration = 0.01
-precision = "float64"
-chunk = 2
-seed = 3
-n_train_worlds = 2
-n_heldout_worlds = 2
-compile = "fast"
-solver = "newton1"
-[move]
-dp = [0.0, 0.0, -0.005]
-t0 = 0.0
-T = 0.01
-[gains]
-kp = 300.0
-kv = 5.0
-q_weights = [1.0, 2.0]
-[uncertain]
-object_mass_scale = {low = 0.8, high = 1.3}
-wrench_std = {low = 0.0, high = 0.5}
-[tune]
-params = ["kp_trans", "kv_trans", "q_weights"]
-iterations = 2
-learning_rate = 0.3
-[objective]
-temperature = 0.05
-[search]
-methods = []
-"""
+    # Each bound's component is β softplus((peak_b - (1 - μ)) / β) of its soft peak.
+    beta, mu = prob.spec.softness, prob.spec.target_margin
+    want = beta * np.logaddexp(0.0, (np.asarray(r["bound_peaks"]) - (1.0 - mu)) / beta)
+    np.testing.assert_allclose(r["components"][:, :-1], want, rtol=1e-12, atol=1e-300)
+    assert np.all(r["J"] > 0.01)  # margins are short on both worlds: the gradient has work to do
 
 
 def test_objimp_tune_improves_its_objective_through_mjx(problem, tmp_path, capsys):
@@ -122,7 +113,7 @@ def test_objimp_tune_improves_its_objective_through_mjx(problem, tmp_path, capsy
     from objimp_jax import cli
     from objimp_jax.experiments import config as exp_config
 
-    prob, _, _, r = problem
+    prob, _, theta0, r = problem
     cfg = tmp_path / "tune.toml"
     cfg.write_text(TUNE_CONFIG)
     out = tmp_path / "out"
@@ -131,33 +122,34 @@ def test_objimp_tune_improves_its_objective_through_mjx(problem, tmp_path, capsy
     # The first iteration is the fixture's objective at the start gains, on the same worlds.
     objective_at_start = float(objective.robust(r["J"], prob.spec.robust, prob.spec.cvar_alpha))
     h = rep["gradient"]["history"]
-    assert len(h) == 2 and h[0]["objective"] == pytest.approx(objective_at_start, rel=1e-9)
-    # One step of the gradient through MJX lowers the objective (by 0.019 here, from 251.68:
-    # kp = 300 misses the position bound by far, and one step of 0.3 in log space is small).
-    assert h[0]["objective"] - h[1]["objective"] > 0.005
-    assert rep["best_objective"] == h[1]["objective"] < rep["initial_objective"]
+    assert len(h) == CFG.iterations and h[0]["objective"] == pytest.approx(objective_at_start, rel=1e-9)
+    # Adam's first step, in log-gain space: the learning rate times -g / (|g| + 1e-8) for the
+    # robust objective's gradient g, clipped to norm 1: about the learning rate against the
+    # sign of each derivative (kp_rot's, 7e-6 here, falls 0.1 % short of it).
+    w = np.asarray(objective.robust_weights(r["J"], prob.spec.robust, prob.spec.cvar_alpha))
+    g = w @ np.asarray(r["jac"])
+    g = g * min(1.0, CFG.clip_norm / np.linalg.norm(g))
+    step = np.asarray(h[1]["theta"]) - np.asarray(theta0)
+    np.testing.assert_allclose(step, -CFG.learning_rate * g / (np.abs(g) + 1e-8), rtol=1e-9)
+    # Three steps lower the objective (measured 1.418 -> 1.297 on these worlds); the best
+    # iterate is what the report and tuned_gains.toml carry.
+    objectives = [x["objective"] for x in h]
+    assert rep["best_objective"] == min(objectives) < objectives[0] - 0.01
     assert rep["results"]["tuned"]["train"]["objective"] < rep["results"]["start"]["train"]["objective"]
     assert rep["solver"] == {"setting": "newton1", "iterations": 1, "ls_iterations": 1}
-    assert rep["gradient"]["rollouts"] == 2 * 2 and not rep["methods"]  # no baseline asked for
-    # The tuned gains are the start moved by one Adam step (±learning rate in log space,
-    # against the sign of the objective's derivative: here K_p down, the objective's
-    # internal-force term falling faster than its position term rises), written for
-    # reproduce; the untuned rotational stiffness stays.
-    g = exp_config.load_gains_file(out / "tuned_gains.toml")
-    w = np.asarray(objective.robust_weights(r["J"], prob.spec.robust, prob.spec.cvar_alpha))
-    jac = w @ np.asarray(r["jac"])  # the robust objective's derivatives in log space, at the start
-    # (Adam's first step is the learning rate times g / (|g| + eps): measured 9e-6 short of it)
-    assert g["kp"][0] == pytest.approx(300.0 * np.exp(-0.3 * np.sign(jac[0])), rel=1e-4)
-    assert abs(np.log(g["kp"][0] / 300.0)) < 0.3
-    assert list(g["kp"][3:]) == [300.0] * 3
+    assert rep["gradient"]["rollouts"] == CFG.iterations * CFG.n_train and set(rep["methods"]) == {"random"}
+    best = np.asarray(h[int(np.argmin(objectives))]["theta"])
+    tuned = exp_config.load_gains_file(out / "tuned_gains.toml")
+    np.testing.assert_allclose(np.log(tuned["kp"][0]), best[0], rtol=1e-9)  # kp_trans, in log space
     line = capsys.readouterr().out.strip()
     assert line.startswith("tune: objective ") and "-> " in line
 
 
 def test_components_sum_to_the_objective_and_their_jacobians_to_its_gradient(problem):
-    _, _, _, r = problem
+    prob, _, _, r = problem
     c, dc = np.asarray(r["components"]), np.asarray(r["components_jac"])
-    assert c.shape == (2, 2) and dc.shape == (2, 2, 4)  # peak form: the soft peak and the effort term
+    k = objective.n_components(prob.spec)  # margin form: one shortfall per bound, then the effort term
+    assert c.shape == (2, k) and dc.shape == (2, k, 6) and k > 2
     np.testing.assert_array_equal(c[:, :-1].sum(axis=1) + c[:, -1], r["J"])
     np.testing.assert_array_equal(dc[:, :-1].sum(axis=1) + dc[:, -1], r["jac"])
 
@@ -195,7 +187,7 @@ def test_objimp_tune_compare_runs_every_method_on_the_same_worlds_and_resumes(pr
     cfg = tmp_path / "tiny.toml"
     cfg.write_text(TUNE_CONFIG)
     out = tmp_path / "cmp"
-    args = ["tune", str(cfg), "--compare", "--seeds", "2", "--trials", "4", "--batch", "2", "--out", str(out)]
+    args = ["tune", str(cfg), "--compare", "--seeds", "2", "--trials", "4", "--batch", "4", "--out", str(out)]
     calls = []
     real = compare._method
 
@@ -224,7 +216,7 @@ def test_objimp_tune_compare_runs_every_method_on_the_same_worlds_and_resumes(pr
             t = p["seeds"][s][m]
             assert np.all(np.diff(t["best"]) <= 0) and np.all(np.diff(t["compute"]) > 0)
         assert p["seeds"][s]["tpe"]["compute"][-1] == 4 * 2  # 4 trials x 2 worlds
-        assert p["seeds"][s]["lm"]["compute"][-1] == pytest.approx(2 * 2 * cost)  # 2 iterations x 2 worlds
+        assert p["seeds"][s]["lm"]["compute"][-1] == pytest.approx(CFG.iterations * CFG.n_train * cost)
         # The seeds' worlds differ, the methods of one seed share them: both gradient methods
         # start from the same gains on the same worlds.
         assert p["seeds"][s]["adam"]["best"][0] >= p["seeds"][s]["lm"]["best"][-1]
@@ -246,7 +238,7 @@ def test_objimp_tune_resumes_from_its_checkpoint_in_out(problem, tmp_path, monke
     from objimp_jax.tuning import evaluate as ev
 
     cfg = tmp_path / "tune.toml"
-    cfg.write_text(TUNE_CONFIG.replace("methods = []", 'methods = ["random"]\nsamples = 2'))
+    cfg.write_text(TUNE_CONFIG)  # the random search's 2 candidates beside the gradient
     real_eval, real_vj = ev.Problem.evaluate, ev.Problem.value_and_jacobian
     calls = {"evaluate": 0, "gradient": 0}
 
@@ -260,14 +252,15 @@ def test_objimp_tune_resumes_from_its_checkpoint_in_out(problem, tmp_path, monke
         calls["gradient"] += 1
         return real_vj(self, theta, worlds)
 
-    # The random search's 2 x 2 pairs are chunks 1-2 (of 2 pairs), the final evaluation's 4
-    # gain sets x 5 worlds chunks 3-12: stop in the final evaluation's third chunk.
-    monkeypatch.setattr(ev.Problem, "evaluate", lambda self, g, w: counting_eval(self, g, w, stop_at=5))
+    # Chunks of 4 (gains, world) pairs: the held-out checks of iterations 0 and 2 (2 worlds
+    # each) are chunks 1-2, the random search's 2 x 2 pairs chunk 3, the final evaluation's
+    # 4 gain sets x 5 worlds chunks 4-8: stop in the final evaluation's third chunk.
+    monkeypatch.setattr(ev.Problem, "evaluate", lambda self, g, w: counting_eval(self, g, w, stop_at=6))
     monkeypatch.setattr(ev.Problem, "value_and_jacobian", counting_vj)
     out = tmp_path / "out"
     with pytest.raises(RuntimeError, match="stopped"):
         cli.main(["tune", str(cfg), "--out", str(out)])
-    assert calls == {"evaluate": 5, "gradient": 2}
+    assert calls == {"evaluate": 6, "gradient": CFG.iterations}
     assert sorted(p.name for p in out.iterdir()) == ["checkpoint"]
     kept = sorted(p.name for p in (out / "checkpoint").iterdir())
     assert "gradient.npz" in kept and "search_random.npz" in kept
@@ -275,9 +268,9 @@ def test_objimp_tune_resumes_from_its_checkpoint_in_out(problem, tmp_path, monke
     calls.update(evaluate=0, gradient=0)
     monkeypatch.setattr(ev.Problem, "evaluate", lambda self, g, w: counting_eval(self, g, w))
     assert cli.main(["tune", str(cfg), "--out", str(out)]) == 0
-    assert calls == {"evaluate": 10 - 2, "gradient": 0} and not (out / "checkpoint").exists()
+    assert calls == {"evaluate": 5 - 2, "gradient": 0} and not (out / "checkpoint").exists()
     rep = json.loads((out / "report.json").read_text())
-    assert rep["complete"] and len(rep["gradient"]["history"]) == 2
+    assert rep["complete"] and len(rep["gradient"]["history"]) == CFG.iterations
     assert rep["methods"]["random"]["n_candidates"] == 2
     # The uninterrupted run, in another folder, reports the same objectives and pass counts.
     assert cli.main(["tune", str(cfg), "--out", str(tmp_path / "whole")]) == 0
