@@ -215,7 +215,8 @@ def test_objimp_tune_compare_runs_every_method_on_the_same_worlds_and_resumes(pr
         for m in compare.METHODS:
             t = p["seeds"][s][m]
             assert np.all(np.diff(t["best"]) <= 0) and np.all(np.diff(t["compute"]) > 0)
-        assert p["seeds"][s]["tpe"]["compute"][-1] == 4 * 2  # 4 trials x 2 worlds
+        # 4 trials x 2 worlds; the grid's 2^6 points are cut to the trials as well
+        assert p["seeds"][s]["tpe"]["compute"][-1] == p["seeds"][s]["grid"]["compute"][-1] == 4 * 2
         assert p["seeds"][s]["lm"]["compute"][-1] == pytest.approx(CFG.iterations * CFG.n_train * cost)
         # The seeds' worlds differ, the methods of one seed share them: both gradient methods
         # start from the same gains on the same worlds.

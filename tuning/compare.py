@@ -10,7 +10,8 @@ ones), and every method starts from the config's start gains and searches its bo
 * ``adam``, ``lm``: the config's iterations of Adam (its learning rate) and of
   Levenberg–Marquardt (its trust radius) on the forward-mode gradient;
 * ``random``, ``grid``, ``cmaes``: the project's searches (:mod:`objimp_jax.tuning.search`),
-  ``--trials`` candidates (the grid: ``⌊trials^(1/P)⌋`` points per entry);
+  ``--trials`` candidates (the grid: ``⌊trials^(1/P)⌋`` points per entry, at least 2; where
+  those 2^P points exceed the trials, ``trials`` of them drawn without replacement);
 * ``tpe``, ``optuna-cmaes``: Optuna's ``TPESampler`` and ``CmaEsSampler`` (seed ``s``),
   ``--trials`` trials asked ``--batch`` at a time (TPE with its constant liar) and run as
   one batched evaluation, each trial log-uniform over the box, the first one the start.
@@ -151,6 +152,9 @@ def _method(name: str, cfg: TuneConfig, su: Any, train: tuple, chunk: int, trial
             if name == "grid":
                 pts = max(2, math.floor(trials ** (1.0 / su.space.size) + 1e-9))
                 thetas = search.grid_thetas(su.theta0, su.lows, su.highs, pts)
+                if len(thetas) > trials:  # 2^P points beyond the budget: the same compute as the others
+                    keep = np.random.default_rng(seed).choice(len(thetas), trials, replace=False)
+                    thetas = thetas[np.sort(keep)]
             else:
                 thetas = search.random_thetas(su.lows, su.highs, trials, seed)
             s = search.search(p, thetas, train, n, chunk)
