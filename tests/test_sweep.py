@@ -167,11 +167,9 @@ def test_replay_is_its_monte_carlo_world(mc_run, tmp_path, capsys):
     assert info["world"] == worst["world"] and info["parameters"] == worst["parameters"]
     assert capsys.readouterr().out.startswith("replay: ")
     # A fresh process replays the same world from the worst file alone, with the replay
-    # program this process compiled (the session's program cache). Alone this test's fresh
-    # replay equals the Monte Carlo row exactly; within a full suite run it reads 2.0e-6 N
-    # off it in the grasp-line internal force (the worst world has wrist noise; the same
-    # program, so an input of this long-lived process differs): four times that for the
-    # internal wrench.
+    # program this process compiled (the session's program cache): the same metrics to the
+    # bit. (Until the scene caches were keyed by precision, a float32 run earlier in this
+    # process put float32-rounded models into that program: 2.0e-6 N apart.)
     fresh = tmp_path / "fresh"
     r = subprocess.run(
         [sys.executable, "-m", "objimp_jax.cli", "replay", str(out_a / "worst_1.json"), "--out", str(fresh)],
@@ -179,12 +177,7 @@ def test_replay_is_its_monte_carlo_world(mc_run, tmp_path, capsys):
     )  # fmt: skip
     assert r.returncode == 0 and r.stdout.startswith("replay: "), r.stderr[-2000:]
     again = json.loads((fresh / "metrics.json").read_text())
-    assert again["program"]["source"] == "cache"
-    got2 = batched.flat_columns({k: np.asarray([v]) for k, v in again["metrics"].items()})
-    for k, v in worst["metrics"].items():
-        if k != "pass" and not isinstance(v, bool):
-            tol = max(_rounding(k, v), 8e-6) if k.startswith("int_") else _rounding(k, v)
-            assert abs(float(got2[k][0]) - v) <= tol, k
+    assert again["program"]["source"] == "cache" and again["metrics"] == doc["metrics"]
     assert again["pass"] == worst["metrics"]["pass"]
 
 
