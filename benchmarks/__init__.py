@@ -18,7 +18,7 @@ Sections (each one a key of the JSON document):
 * ``c_engine``: the same closed loop on the MuJoCo C engine, ``mujoco.batch.Batch`` stepping
   the worlds between controller ticks on one thread and on all host threads, the law
   evaluated for all worlds at once by the same JAX code, jitted on the CPU; and the
-  library's reference loop ``rollout.run_c`` (one world, JAX calls at every tick), as its
+  library's reference loop ``c_loop.run_c`` (one world, JAX calls at every tick), as its
   marginal cost per step.
 * ``controller_tick``: one world's object module and arm module on the CPU, per call of the
   jitted function (dispatch included) and inside a ``lax.scan`` of many ticks (compute

@@ -1,6 +1,6 @@
 """The closed loop on the MuJoCo C engine (``c_engine``): ``mujoco.batch.Batch`` stepping the
 worlds between controller ticks on one thread and on all host threads, the law batched in JAX on
-the CPU, and the library's reference loop ``rollout.run_c``."""
+the CPU, and the library's reference loop ``c_loop.run_c``."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
-from objimp_jax import rollout
+from objimp_jax import c_loop, controller, records
 from objimp_jax.bench.common import Setup, cpu_model, log, median, now, scaled, tree_to, world_scales
 from objimp_jax.plant import actuator_order, sense
 
@@ -32,15 +32,15 @@ def _law_fns(setup: Setup) -> tuple[Callable, Callable]:
 
     def prime(ctrl, task, s, qp, qv, sd):
         ctrls = jax.vmap(scaled, (None, 0))(ctrl, s)
-        return jax.vmap(rollout.prime, (0, None, 0))(ctrls, task, sense_b(qp, qv, sd))
+        return jax.vmap(controller.prime, (0, None, 0))(ctrls, task, sense_b(qp, qv, sd))
 
     def tick(ctrl, task, s, cs, qp, qv, sd, t, obj, arm):
         # obj and arm are the same for every world: lax.cond runs only the modules that tick.
         sens = sense_b(qp, qv, sd)
         ctrls = jax.vmap(scaled, (None, 0))(ctrl, s)
-        obj_b = jax.vmap(rollout.object_tick, (0, None, 0, 0, None))
+        obj_b = jax.vmap(controller.object_tick, (0, None, 0, 0, None))
         cs = jax.lax.cond(obj, lambda c: obj_b(ctrls, task, c, sens, t), lambda c: c, cs)
-        cs = jax.lax.cond(arm, lambda c: jax.vmap(rollout.arm_tick)(ctrls, c, sens), lambda c: c, cs)
+        cs = jax.lax.cond(arm, lambda c: jax.vmap(controller.arm_tick)(ctrls, c, sens), lambda c: c, cs)
         return cs, cs.tau.reshape(qp.shape[0], -1)
 
     _LAW_FNS[key] = (jax.jit(prime), jax.jit(tick))
@@ -51,7 +51,7 @@ class CBatchLoop:
     """The closed loop of ``nsim`` worlds on the C engine (``mujoco.batch.Batch``, ``nthread``
     threads), the law evaluated for all worlds at once, jitted on the CPU.
 
-    The order of events is that of ``rollout.run_c``: at every step where a module ticks the
+    The order of events is that of ``c_loop.run_c``: at every step where a module ticks the
     sensors are read (MuJoCo's sensors lag the state by one step), the object module runs
     before the arm module, and the torques are held until the next arm tick.
     """
@@ -76,7 +76,7 @@ class CBatchLoop:
         return (np.array(self.qpos, f), np.array(self.qvel, f), np.array(self.sensordata, f))
 
     def reset(self) -> Any:
-        """Home state, controller primed as in ``rollout.run_c``; returns the controller state."""
+        """Home state, controller primed as in ``c_loop.run_c``; returns the controller state."""
         b, sc = self.batch, self.setup.scene
         b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
         self.qpos[:] = sc.home_qpos
@@ -84,7 +84,7 @@ class CBatchLoop:
         self.ctrl_v[:] = 0.0
         b.forward()
         cs = None
-        for _ in range(rollout.PRIME_PASSES):
+        for _ in range(controller.PRIME_PASSES):
             cs = self._prime(self.ctrl, self.task, self.scales, *self._read())
             self.ctrl_v[:, self.act] = np.asarray(cs.tau).reshape(self.nsim, -1)
             b.forward()
@@ -153,8 +153,8 @@ def bench_c_batch(loop: CBatchLoop, n_windows: int, repeats: int) -> dict[str, A
     }
 
 
-def check_against_run_c(loop: CBatchLoop, ref: rollout.Rollout) -> dict[str, Any]:
-    """World 0 of the batched C loop (the paper's gains) against ``rollout.run_c``: the
+def check_against_run_c(loop: CBatchLoop, ref: records.Rollout) -> dict[str, Any]:
+    """World 0 of the batched C loop (the paper's gains) against ``c_loop.run_c``: the
     object's position at every arm tick."""
     p_ref = np.asarray(ref.records.obj_pos)
     n_steps = p_ref.shape[0] * loop.setup.timing.arm_every
@@ -164,7 +164,7 @@ def check_against_run_c(loop: CBatchLoop, ref: rollout.Rollout) -> dict[str, Any
 
 class CEngineBench:
     """The closed loop on the C engine: batch loops on all threads and on one, and the
-    library's ``rollout.run_c``. ``prepare`` compiles (and may overlap other compilations);
+    library's ``c_loop.run_c``. ``prepare`` compiles (and may overlap other compilations);
     ``measure`` times."""
 
     def __init__(self, setup: Setup, cfg: dict[str, Any], cpu: Any):
@@ -181,11 +181,11 @@ class CEngineBench:
             self.ctrl, self.task = tree_to(setup.ctrl, cpu), tree_to(setup.task, cpu)
             # run_c's first call compiles its module-level jits; its records are the reference
             # of the check.
-            self.ref = rollout.run_c(setup.scene, self.ctrl, self.task, setup.timing, cfg["check_windows"])
+            self.ref = c_loop.run_c(setup.scene, self.ctrl, self.task, setup.timing, cfg["check_windows"])
         self.prepare_s = now() - t
 
     def _run_c_rate(self) -> dict[str, Any]:
-        """Marginal cost per step of ``rollout.run_c`` (one world, JAX calls at each tick): the
+        """Marginal cost per step of ``c_loop.run_c`` (one world, JAX calls at each tick): the
         difference of two horizons cancels its set-up (jitting its helpers at each call)."""
         windows = self.cfg["run_c_windows"]
         if not windows:
@@ -196,7 +196,7 @@ class CEngineBench:
                 best = math.inf
                 for _ in range(2):  # its set-up (jitting two helpers) varies: the best of two
                     t = now()
-                    rollout.run_c(self.setup.scene, self.ctrl, self.task, self.setup.timing, nw)
+                    c_loop.run_c(self.setup.scene, self.ctrl, self.task, self.setup.timing, nw)
                     best = min(best, now() - t)
                 ts.append(best)
         d_steps = (windows[1] - windows[0]) * self.setup.timing.arm_every
@@ -219,6 +219,6 @@ class CEngineBench:
         log(f"  C engine, 1 thread, {o['nsim']} worlds: {o['env_steps_per_s']:.4g} env-steps/s")
         out["run_c"] = self._run_c_rate()
         if out["run_c"]["env_steps_per_s"]:
-            log(f"  rollout.run_c: {out['run_c']['env_steps_per_s']:.4g} env-steps/s")
+            log(f"  c_loop.run_c: {out['run_c']['env_steps_per_s']:.4g} env-steps/s")
         out["check_against_run_c"] = check_against_run_c(self.loop_one, self.ref)
         return out

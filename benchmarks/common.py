@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from objimp_jax import rollout
+from objimp_jax import controller, mjx_loop
 from objimp_jax.experiments import paper
 from objimp_jax.plant import load_scene
 from objimp_jax.solvers import SOLVERS, apply_options
@@ -40,8 +40,8 @@ class Setup:
 
     exp: paper.Experiment
     scene: Any
-    timing: rollout.Timing
-    ctrl: rollout.Controller
+    timing: controller.Timing
+    ctrl: controller.Controller
     task: Any
     mx: Any
     d0: Any
@@ -53,9 +53,9 @@ def make_setup(dtype: Any = jnp.float32, solver: dict[str, Any] | None = None, n
     exp = paper.get(name)
     scene = load_scene(exp.scene, coulomb_scale=exp.coulomb_scale)
     timing = paper.timing_for(exp)
-    ctrl = rollout.nominal_controller(scene, paper.make_gains(exp, scene, dtype=dtype), timing, dtype)
+    ctrl = controller.nominal_controller(scene, paper.make_gains(exp, scene, dtype=dtype), timing, dtype)
     task = paper.build_task(exp, scene, dtype)
-    mx, d0 = rollout.mjx_home(scene, dtype)
+    mx, d0 = mjx_loop.mjx_home(scene, dtype)
     mx = apply_options(mx, solver)
     return Setup(exp, scene, timing, ctrl, task, mx, d0, dtype, dict(solver or {}))
 
@@ -65,7 +65,7 @@ def world_scales(batch: int, dtype: Any) -> jax.Array:
     return jnp.asarray(1.0 + GAIN_SPREAD * np.sin(np.arange(batch)), dtype)
 
 
-def scaled(ctrl: rollout.Controller, s: jax.Array) -> rollout.Controller:
+def scaled(ctrl: controller.Controller, s: jax.Array) -> controller.Controller:
     """The controller with its target stiffness and damping scaled by ``s``."""
     g = ctrl.gains
     return ctrl.replace(gains=g.replace(kp=g.kp * s, kv=g.kv * s))

@@ -225,18 +225,19 @@ def part_bench(ctx: dict[str, Any]) -> dict[str, Any]:
 def part_montecarlo(ctx: dict[str, Any]) -> dict[str, Any]:
     """``objimp montecarlo montecarlo_gpu.toml`` into ``DIR/montecarlo``, then its program
     compiled again from the persistent cache (a second run's compile)."""
+    from objimp_jax import runtime
     from objimp_jax.experiments import batched, config, montecarlo
 
     cfg = config.parse_montecarlo(raw_config("montecarlo", ctx["rehearsal"]), CONFIGS["montecarlo"])
     job, doc = _run_job(ctx, montecarlo.run_montecarlo, cfg, "montecarlo", cfg.n_worlds, lambda j: j["physics_steps"])
     doc["finished_s_after_command_start"] = now() - ctx["t0"]
     doc["pass_rate"], doc["n_diverged"] = job["pass_rate"], job["n_diverged"]
-    with batched.precision(cfg.common.precision) as dtype:  # the second compile: a fresh program object
+    with runtime.precision(cfg.common.precision) as dtype:  # the second compile: a fresh program object
         runner = montecarlo.make_runner(cfg, dtype)
         chunk = batched.chunk_size(cfg.common.chunk, cfg.n_worlds, runner.world_bytes)
         idx = np.arange(min(chunk, cfg.n_worlds))
         draws = [montecarlo.sample_world(cfg, runner.scene.k, int(w)) for w in idx]
-        args = runner.program_args(*montecarlo.world_batch(cfg, runner, runner.controller(), draws, idx))
+        args = runner.program_args(montecarlo.world_batch(cfg, runner, runner.controller(), draws, idx))
         programs.forget()  # what a second run of the command, a new process, would read
         t = now()
         prog = runner.compile(args)
@@ -270,10 +271,10 @@ def _run_job(
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """A chunked job ``run(cfg, DIR/folder)``, stopped between chunks at the budget's end, and
     its part's numbers (:func:`_job_doc`; ``n`` worlds, else the job's configurations)."""
-    from objimp_jax.experiments import batched
+    from objimp_jax.experiments import chunks
 
     t0 = now()
-    with batched.time_limit(ctx["deadline"]):
+    with chunks.time_limit(ctx["deadline"]):
         job = run(cfg, ctx["out"] / folder)
     n = job["n_configurations"] if n is None else n
     return job, _job_doc(job, n, steps_of(job), job["timings"], now() - t0)
@@ -418,9 +419,9 @@ def pack(out: pathlib.Path, keep: pathlib.Path, docs: dict[str, dict[str, Any]],
 
 
 def _dumps(doc: Any) -> str:
-    from objimp_jax.experiments import batched
+    from objimp_jax.experiments import tables
 
-    return json.dumps(batched.jsonable(doc), indent=2, default=str) + "\n"
+    return json.dumps(tables.jsonable(doc), indent=2, default=str) + "\n"
 
 
 def targets(docs: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -453,7 +454,7 @@ def run_evidence(
 ) -> dict[str, Any]:
     """Run the parts (see the module docstring) into ``out`` within ``budget_s`` seconds from
     this call; returns ``evidence.json``'s document."""
-    from objimp_jax.experiments import batched
+    from objimp_jax.experiments import chunks
 
     t0 = now()
     out_p, budget, keep_p, res_p = check_args(out, budget_s, keep, resume)
@@ -490,7 +491,7 @@ def run_evidence(
         else:
             try:
                 d = PART_FNS[name](ctx)
-            except batched.OutOfTime as e:
+            except chunks.OutOfTime as e:
                 d = {"status": "cut", "why": f"time budget: {e}"}
             except Exception as e:  # a part's failure is recorded; the next part runs
                 traceback.print_exc()

@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from objimp_jax import metrics, rollout
+from objimp_jax import metrics, mjx_loop
 from objimp_jax.bench.common import Setup, median, memory_analysis, time_runs, world_scales
 from objimp_jax.bench.mjx import Compiler
 
@@ -22,7 +22,7 @@ def objective(setup: Setup, n_windows: int) -> Callable:
     """``(theta, mx, d0, ctrl, task, scales) -> J``: mean over worlds and arm ticks of the squared
     position error and internal force, over the paper's bounds; ``theta`` (4,) are the
     log-scales of ``GRAD_GAINS``."""
-    run = rollout.make_mjx_rollout(setup.scene, setup.timing, n_windows)
+    run = mjx_loop.make_mjx_rollout(setup.scene, setup.timing, n_windows)
 
     def one(theta, mx, d0, ctrl, task, s):
         g = ctrl.gains

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from objimp_jax import backends, metrics, rollout
+from objimp_jax import backends, c_loop, controller, metrics
 from objimp_jax.bench.common import cpu_model, log, now
 from objimp_jax.experiments import paper
 from objimp_jax.plant import load_scene
@@ -44,7 +44,7 @@ class Factor:
     model: Callable[[mujoco.MjModel], None] | None = None
     move: dict[str, Any] | None = None
     gains: dict[str, Any] | None = None
-    timing: rollout.Timing | None = None
+    timing: controller.Timing | None = None
 
 
 def _geom(m: mujoco.MjModel, name: str) -> int:
@@ -105,8 +105,8 @@ def factors() -> list[Factor]:
         Factor("detection at 4 N", MODEL, move=dict(detect_force=4.0)),
         Factor("force ramp 0.25 s", MODEL, move=dict(ramp=0.25)),
         Factor("force ramp 1.0 s", MODEL, move=dict(ramp=1.0)),
-        Factor("both modules every physics step (0.1 ms)", HARDWARE, timing=rollout.Timing.single_rate(1)),
-        Factor("both modules every 1.7 ms, in phase", HARDWARE, timing=rollout.Timing.single_rate(17)),
+        Factor("both modules every physics step (0.1 ms)", HARDWARE, timing=controller.Timing.single_rate(1)),
+        Factor("both modules every 1.7 ms, in phase", HARDWARE, timing=controller.Timing.single_rate(17)),
         Factor("eq. 9 with the commanded acceleration", LAW, gains=dict(fext_mode="commanded")),
         Factor("internal-force PI off", LAW, gains=dict(int_kp=0.0, int_ki=0.0)),
         Factor("grasp welds solref 0.001 s (stiffer)", MODEL, model=_welds(0.001)),
@@ -138,14 +138,14 @@ def run_factor(f: Factor, base: paper.Experiment | None = None, dtype: Any = jnp
         f.model(scene.model)
     timing = f.timing or paper.timing_for(exp)
     n_windows = round(exp.duration / (timing.arm_every * scene.dt))
-    ctrl = rollout.nominal_controller(scene, paper.make_gains(exp, scene, dtype=dtype), timing, dtype)
+    ctrl = controller.nominal_controller(scene, paper.make_gains(exp, scene, dtype=dtype), timing, dtype)
     t0 = now()
-    out = rollout.run_c(scene, ctrl, paper.build_task(exp, scene, dtype), timing, n_windows)
-    m = {k: np.asarray(v) for k, v in metrics.rollout_metrics(exp.kind, out, scene.grasps, exp.bounds).items()}
+    out = c_loop.run_c(scene, ctrl, paper.build_task(exp, scene, dtype), timing, n_windows)
+    m = {k: np.asarray(v) for k, v in metrics.rollout_metrics(exp.kind, out, scene.nominal.grasps, exp.bounds).items()}
     rec = out.records
     t, vz = np.asarray(rec.t), np.gradient(np.asarray(rec.obj_pos[:, 2]), np.asarray(rec.t))
     i = int(np.argmax(np.asarray(rec.scale) > exp.bounds.contact_threshold))
-    f_int = np.abs(np.asarray(metrics.internal_series(rec, scene.grasps)))[..., :3].max(axis=1)  # (T, 3)
+    f_int = np.abs(np.asarray(metrics.internal_series(rec, scene.nominal.grasps)))[..., :3].max(axis=1)  # (T, 3)
     return {
         "factor": f.name,
         "scene": exp.scene,

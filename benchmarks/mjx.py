@@ -13,7 +13,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from objimp_jax import metrics, rollout
+from objimp_jax import metrics, mjx_loop, records, sharding
 from objimp_jax.bench.common import (
     Setup,
     log,
@@ -27,7 +27,7 @@ from objimp_jax.bench.common import (
 )
 
 
-def world_summary(out: rollout.Rollout) -> dict[str, jax.Array]:
+def world_summary(out: records.Rollout) -> dict[str, jax.Array]:
     """What each world of a sweep returns: its figure-4 metrics and divergence flag."""
     m = metrics.free_motion_metrics(out.records)
     return {"pos_err_max_m": m["pos_err_max_m"], "int_force_max_N": m["int_force_max_N"], "diverged": out.diverged}
@@ -35,7 +35,7 @@ def world_summary(out: rollout.Rollout) -> dict[str, jax.Array]:
 
 def batched_rollout(setup: Setup, n_windows: int) -> Callable:
     """``(mx, d0, ctrl, task, scales) -> per-world summaries``, vmapped over ``scales``."""
-    run = rollout.make_mjx_rollout(setup.scene, setup.timing, n_windows)
+    run = mjx_loop.make_mjx_rollout(setup.scene, setup.timing, n_windows)
 
     def one(mx, d0, ctrl, task, s):
         return world_summary(run(mx, d0, scaled(ctrl, s), task))
@@ -200,7 +200,7 @@ def device_counts(n_local: int) -> list[int]:
 class ScalingBench(MjxBench):
     """Env-steps per second against the number of devices: ``per_device`` worlds on each of
     the first n local devices (the batch sharded over them with ``jax.sharding`` by
-    :func:`objimp_jax.rollout.shard_worlds`), every device running the horizon a one-device
+    :func:`objimp_jax.sharding.shard_worlds`), every device running the horizon a one-device
     run of ``per_device`` worlds runs. Scaling efficiency is the n-device rate over n times
     the one-device rate."""
 
@@ -210,8 +210,8 @@ class ScalingBench(MjxBench):
         nw = windows_for(per_device, steps, setup.timing.arm_every, env_steps_per_run, min_windows)
         for n in device_counts(len(devs)):
             b = per_device * n
-            shared = rollout.replicate((setup.mx, setup.d0, setup.ctrl, setup.task), devs[:n])
-            args = (*shared, rollout.shard_worlds(world_scales(b, setup.dtype), devs[:n]))
+            shared = sharding.replicate((setup.mx, setup.d0, setup.ctrl, setup.task), devs[:n])
+            args = (*shared, sharding.shard_worlds(world_scales(b, setup.dtype), devs[:n]))
             p = self.compiler.add(f"scaling {n} device(s)", batched_rollout(setup, nw), args, batch=b, n_windows=nw)
             p.n_devices = n
             self.progs.append(p)

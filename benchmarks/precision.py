@@ -23,7 +23,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from objimp_jax import rollout
+from objimp_jax import controller, plant, runtime
 from objimp_jax.backends import mjx
 from objimp_jax.bench.common import log, now
 from objimp_jax.bench.solver_check import CONTROL, SCALES
@@ -38,11 +38,11 @@ def held_bar(steps: int = HELD_STEPS) -> dict[str, Any]:
     """Wrist readings of the held figure-4 bar under constant torques, in both precisions."""
     series = {}
     for prec in PRECISIONS:
-        with batched.precision(prec) as dtype:
+        with runtime.precision(prec) as dtype:
             runner = batched.Runner(paper.get("fig4"), dtype)
             scene, mx, d0 = runner.scene, runner.mx, runner.d0
-            cs = rollout.prime(runner.controller(), runner.task, sense(scene, d0.qpos, d0.qvel, d0.sensordata))
-            act = rollout.actuator_order(scene)
+            cs = controller.prime(runner.controller(), runner.task, sense(scene, d0.qpos, d0.qvel, d0.sensordata))
+            act = plant.actuator_order(scene)
             d = mjx.forward(mx, d0.replace(ctrl=d0.ctrl.at[act].set(cs.tau.reshape(-1).astype(d0.ctrl.dtype))))
 
             def body(d, _, mx=mx, scene=scene):
@@ -72,14 +72,14 @@ def monte_carlo(path: str | pathlib.Path) -> dict[str, Any]:
     out: dict[str, Any] = {"config": str(path), "n_worlds": cfg.n_worlds, "control": CONTROL}
     res = {}
     for prec in PRECISIONS:
-        with batched.precision(prec) as dtype:
+        with runtime.precision(prec) as dtype:
             runner = montecarlo.make_runner(cfg, dtype)
             ctrl0 = runner.controller()
             draws = [montecarlo.sample_world(cfg, runner.scene.k, w) for w in range(cfg.n_worlds)]
             inputs = montecarlo.world_batch(cfg, runner, ctrl0, draws, np.arange(cfg.n_worlds))
             t0 = now()
-            a = runner(*inputs)
-            b = runner(_scaled(inputs[0], 1.0 + CONTROL), *inputs[1:])
+            a = runner(inputs)
+            b = runner(inputs.replace(ctrl=_scaled(inputs.ctrl, 1.0 + CONTROL)))
             log(f"precision check: {prec}, {cfg.n_worlds} worlds twice in {now() - t0:.1f} s")
             res[prec] = (a, b)
             ok_a, ok_b = a["pass"].astype(bool), b["pass"].astype(bool)

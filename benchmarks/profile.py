@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from objimp_jax import rollout
+from objimp_jax import controller, mjx_loop, records
 from objimp_jax.backends import mjx
 from objimp_jax.bench.common import Setup, log, median, scaled, time_runs, world_scales
 from objimp_jax.bench.mjx import Compiler
@@ -22,7 +22,7 @@ from objimp_jax.solvers import apply_options, solver_settings
 def _held_data(setup: Setup) -> Any:
     """MJX home data with the primed controller's holding torques in ``ctrl``."""
     s = sense(setup.scene, setup.d0.qpos, setup.d0.qvel, setup.d0.sensordata)
-    cs = jax.jit(rollout.prime)(setup.ctrl, setup.task, s)
+    cs = jax.jit(controller.prime)(setup.ctrl, setup.task, s)
     act = jnp.asarray(actuator_order(setup.scene))
     return setup.d0.replace(ctrl=setup.d0.ctrl.at[act].set(cs.tau.reshape(-1).astype(setup.d0.ctrl.dtype))), cs, s
 
@@ -60,9 +60,9 @@ def law_program(setup: Setup, n_windows: int) -> Callable:
         def body(c, x):
             e, t = x
             si = s.replace(q=s.q + e)
-            c = rollout.object_tick(ctrl, task, c, si, t)
-            c = rollout.arm_tick(ctrl, c, si)
-            rec = rollout.record(scene, task, c, si, site_xpos, site_xmat, t)
+            c = controller.object_tick(ctrl, task, c, si, t)
+            c = controller.arm_tick(ctrl, c, si)
+            rec = records.record(scene, task, c, si, site_xpos, site_xmat, t)
             return c, rec.weld_gap + rec.obj_pos[2]
 
         c, ys = jax.lax.scan(body, cs, (dq, ts))
@@ -79,7 +79,7 @@ class ProfileBench:
         self.setup, self.batch, self.n_steps = setup, batch, n_steps
         d_held, cs0, s0 = _held_data(setup)
         scales = world_scales(batch, setup.dtype)
-        default_mx = rollout.mjx_home(setup.scene, setup.dtype)[0]
+        default_mx = mjx_loop.mjx_home(setup.scene, setup.dtype)[0]
         variants = {
             "physics_speed_solver": setup.mx,
             "physics_default_solver": default_mx,

@@ -13,10 +13,9 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from objimp_jax import backends, programs, rollout
+from objimp_jax import backends, mjx_loop, programs
 from objimp_jax.bench.c_engine import CEngineBench
 from objimp_jax.bench.common import (
     EXPERIMENT,
@@ -38,6 +37,7 @@ from objimp_jax.bench.solver_check import Fig4Bench, markdown, solver_check
 from objimp_jax.bench.tick import TickBench
 from objimp_jax.errors import ObjimpError
 from objimp_jax.experiments import config, paper
+from objimp_jax.runtime import set_precision
 from objimp_jax.solvers import solver_settings
 
 # Defaults of a full run and of --quick.
@@ -125,10 +125,9 @@ def run(
     t_start = now()
     if precision not in ("float32", "float64"):
         raise ObjimpError(f"--precision: expected float32 or float64, got {precision!r}")
-    jax.config.update("jax_enable_x64", precision == "float64")
+    dtype = set_precision(precision)
     if matmul_precision:
         jax.config.update("jax_default_matmul_precision", matmul_precision)
-    dtype = jnp.float64 if precision == "float64" else jnp.float32
     cfg = dict(QUICK if quick else FULL)
     if batches:
         cfg["batches"] = _parse_batches(batches)
@@ -165,7 +164,7 @@ def run(
         "precision": precision,
         "matmul_precision": matmul_precision,
         "solver": solver_settings(setup.mx),
-        "solver_default": solver_settings(rollout.mjx_home(setup.scene, dtype)[0]),
+        "solver_default": solver_settings(mjx_loop.mjx_home(setup.scene, dtype)[0]),
         "timing": {
             "physics_dt_s": setup.scene.dt,
             "object_every": setup.timing.object_every,

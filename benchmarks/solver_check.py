@@ -30,10 +30,10 @@ from typing import Any
 import jax
 import numpy as np
 
-from objimp_jax import metrics, rollout
+from objimp_jax import metrics, mjx_loop, outputs, runtime
 from objimp_jax.bench.common import Setup, log, now
 from objimp_jax.bench.mjx import Compiler
-from objimp_jax.experiments import batched, paper, reproduce
+from objimp_jax.experiments import batched, paper, reproduce, tables
 from objimp_jax.solvers import CANDIDATES, SOLVERS, solver_settings
 
 
@@ -82,7 +82,7 @@ def control_gains(exp: paper.Experiment, sign: int) -> dict[str, Any]:
 def run_cell(name: str, precision: str, setting: str) -> dict[str, Any]:
     """The nominal world of experiment ``name`` with solver ``setting`` (with the default,
     also the two control worlds), as JSON-able metrics."""
-    with batched.precision(precision) as dtype:
+    with runtime.precision(precision) as dtype:
         exp = dataclasses.replace(paper.get(name), solver=setting)
         runner = batched.Runner(exp, dtype)
         gains = [{}] + ([control_gains(exp, +1), control_gains(exp, -1)] if setting == "default" else [])
@@ -219,7 +219,7 @@ def solver_check(
         log(f"  compile {c['compile_s']:.1f} s, run {c['run_s']:.1f} s, pass {c['nominal']['pass']}")
         cells[(name, prec, s)] = c
         if path is not None:
-            batched.write_text(path, json.dumps(batched.jsonable(c), indent=1) + "\n")
+            outputs.write_text(path, json.dumps(tables.jsonable(c), indent=1) + "\n")
 
     for prec in precisions:
         for name in names:
@@ -294,7 +294,7 @@ class Fig4Bench:
         self.setup = setup
         exp, scene, timing = setup.exp, setup.scene, setup.timing
         n_windows = round(exp.duration / (timing.arm_every * scene.dt))
-        fn = rollout.make_mjx_rollout(scene, timing, n_windows)
+        fn = mjx_loop.make_mjx_rollout(scene, timing, n_windows)
         self.prog = compiler.add("figure 4 (whole run)", fn, (setup.mx, setup.d0, setup.ctrl, setup.task))
 
     def measure(self) -> dict[str, Any]:

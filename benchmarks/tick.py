@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from objimp_jax import rollout
+from objimp_jax import controller, plant
 from objimp_jax.bench.common import Setup, cpu_model, median, now, time_runs, tree_to
 from objimp_jax.plant import sense
 
@@ -29,14 +29,14 @@ class TickBench:
         setup, cpu, n_scan = self.setup, self.cpu, self.n_scan
         with jax.default_device(cpu):
             ctrl, task = tree_to(setup.ctrl, cpu), tree_to(setup.task, cpu)
-            d = rollout.home_data(setup.scene)
+            d = plant.home_data(setup.scene)
             s = sense(setup.scene, *(jnp.asarray(x, setup.dtype) for x in (d.qpos, d.qvel, d.sensordata)))
-            cs = jax.jit(rollout.prime)(ctrl, task, s)  # eager, it would compile op by op
+            cs = jax.jit(controller.prime)(ctrl, task, s)  # eager, it would compile op by op
             t0 = jnp.zeros((), setup.dtype)
             self.obj_args, self.arm_args = (ctrl, task, cs, s, t0), (ctrl, cs, s)
             # Plain jitted calls (what a user calling the controller from Python gets); they
-            # share their compilation with rollout.run_c's.
-            self.obj_j, self.arm_j = jax.jit(rollout.object_tick), jax.jit(rollout.arm_tick)
+            # share their compilation with c_loop.run_c's.
+            self.obj_j, self.arm_j = jax.jit(controller.object_tick), jax.jit(controller.arm_tick)
             t = now()
             jax.block_until_ready(self.obj_j(*self.obj_args))
             jax.block_until_ready(self.arm_j(*self.arm_args))
@@ -51,13 +51,13 @@ class TickBench:
             def obj_scan(ctrl, task, cs, s, dq, ts):
                 def body(c, x):
                     e, t = x
-                    return rollout.object_tick(ctrl, task, c, s.replace(q=s.q + e), t), None
+                    return controller.object_tick(ctrl, task, c, s.replace(q=s.q + e), t), None
 
                 return jax.lax.scan(body, cs, (dq, ts))[0]
 
             def arm_scan(ctrl, cs, s, dq):
                 def body(c, e):
-                    return rollout.arm_tick(ctrl, c, s.replace(q=s.q + e)), None
+                    return controller.arm_tick(ctrl, c, s.replace(q=s.q + e)), None
 
                 return jax.lax.scan(body, cs, dq)[0]
 

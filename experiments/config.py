@@ -20,7 +20,7 @@ Sweep config::
     arm_every = 17               # optional: arm-module period, physics steps
     object_lag = 1               # optional: 1 delays the object module's output to the arms
                                  # by one more arm window (its board's 2.2 ms of computation;
-                                 # MJX only, objimp_jax.rollout), 0 the default
+                                 # MJX only, objimp_jax.mjx_loop), 0 the default
     gains_file = "tuned.toml"    # optional: its [gains] table is the base gains (path
                                  # relative to this file), this file's [gains] override it
     [move]                       # optional overrides of the experiment's trajectory
@@ -134,10 +134,8 @@ DIST_KEYS = ("dist", "low", "high", "mean", "std")
 RANGE_KEYS = ("start", "stop", "num")
 PRECISIONS = ("float32", "float64")
 # float64 unless a config asks for float32: in float32 the grasps' stiff welds turn the
-# rounding of positions (~1e-7 m) into about 0.14 N rms of noise on every wrist reading, so
-# the internal-force peaks move by up to ~0.3 N (a third of the bound) when a gain changes by
-# one part in a million, and 4 of the 64 worlds of the CPU Monte Carlo demo flip between
-# pass and fail; in float64 none does (BENCHMARKS.md, "Precision").
+# rounding of positions into noise on every wrist reading that moves the internal-force
+# peaks, and with them pass flags (BENCHMARKS.md, "Precision").
 DEFAULT_PRECISION = "float64"
 COMBINE = ("grid", "zip")
 

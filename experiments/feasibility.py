@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from objimp_jax import metrics, plant, rollout
+from objimp_jax import metrics, plant
 
 RULE = (
     f"contact task: |sum of the wrist-sensor biases along the pressing direction + the object-mass error x g| "
@@ -45,7 +45,7 @@ G = 9.81  # m/s², the scenes' gravity
 
 def sensor_rotations(scene: plant.Scene) -> np.ndarray:
     """(k, 3, 3) each wrist sensor's frame in world axes at the home pose."""
-    d = rollout.home_data(scene)
+    d = plant.home_data(scene)
     return np.stack([np.asarray(d.site_xmat[arm.ft_site]).reshape(3, 3) for arm in scene.arms])
 
 
@@ -53,7 +53,7 @@ def contact_force_offset(scene: plant.Scene, draws: list[dict[str, Any]]) -> np.
     """(W,) N: where each world's pressed force settles from its command (module docstring),
     from its wrist-sensor force biases (k, 3, sensor frames) and its object mass factors."""
     R = sensor_rotations(scene)
-    m = float(scene.obj_params.mass)
+    m = float(scene.nominal.obj.mass)
     out = []
     for d in draws:
         b = np.asarray(d["wrench_bias"], float).reshape(scene.k, 3)

@@ -10,7 +10,7 @@ joints' friction (the plant then differs from the controller's nominal models, a
 :func:`objimp_jax.perturb.apply`), the controller's nominal object mass and inertia (model
 mismatch the other way), white noise and a constant bias on the wrist force/torque
 readings, joint encoder noise, an actuation delay and a per-window jitter of the control
-instant (:mod:`objimp_jax.rollout`).
+instant (:mod:`objimp_jax.mjx_loop`).
 
 Outputs in DIR: ``summary.json`` (``n_worlds``, ``pass_rate`` and its Wilson 95 % interval,
 overall and per bound; quantiles of each metric; counts of diverged worlds — a diverged
@@ -34,9 +34,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from objimp_jax import metrics, outputs, perturb, programs, progress
+from objimp_jax import engine, metrics, outputs, perturb, programs, progress, runtime
 from objimp_jax.errors import ObjimpError
-from objimp_jax.experiments import batched, feasibility
+from objimp_jax.experiments import batched, chunks, feasibility, tables
 from objimp_jax.experiments.config import (
     LATENCY_KEYS,
     UNCERTAIN_KEYS,
@@ -136,7 +136,7 @@ def run_montecarlo(cfg: MonteCarloConfig, out: str | pathlib.Path, force: bool =
     """Run the Monte Carlo ``cfg`` into ``out`` (resuming from its chunks); the
     ``summary.json`` document. ``out`` is checked first (:func:`objimp_jax.outputs.check_output_dir`)."""
     out = outputs.check_output_dir(out, "montecarlo")
-    with batched.precision(cfg.common.precision) as dtype:
+    with runtime.precision(cfg.common.precision) as dtype:
         return _run(cfg, out, force, dtype)
 
 
@@ -152,18 +152,18 @@ def _run(cfg: MonteCarloConfig, out: pathlib.Path, force: bool, dtype: Any) -> d
     draws = [sample_world(cfg, k, w) for w in range(cfg.n_worlds)]
 
     def run_chunk(idx: np.ndarray) -> dict[str, np.ndarray]:
-        return runner(*world_batch(cfg, runner, ctrl0, draws, idx))
+        return runner(world_batch(cfg, runner, ctrl0, draws, idx))
 
     chunk = batched.chunk_size(cfg.common.chunk, cfg.n_worlds, runner.world_bytes)
     # after every refusal: a refused run leaves DIR as it was
-    batched.prepare_dir(out, cfg.raw, fp, force, job="montecarlo")
+    chunks.prepare_dir(out, cfg.raw, fp, force, job="montecarlo")
     if note := solver_caveat(cfg.common):
         progress.write(f"montecarlo: {note}")
-    res, timing = batched.run_chunks(out, cfg.n_worlds, chunk, run_chunk, "montecarlo")
-    cols = batched.flat_columns(res)
+    res, timing = chunks.run_chunks(out, cfg.n_worlds, chunk, run_chunk, "montecarlo")
+    cols = tables.flat_columns(res)
     feas = feasibility.infeasible_worlds(exp.kind, runner.scene, draws, exp.bounds)
     params = [_world_params(cfg, w, d, feas) for w, d in enumerate(draws)]
-    batched.write_results(out, params, cols)
+    tables.write_results(out, params, cols)
     summary = summarize(cols, feas["infeasible"])
     summary["feasibility"] = {
         "rule": feas["rule"],
@@ -185,12 +185,12 @@ def _run(cfg: MonteCarloConfig, out: pathlib.Path, force: bool, dtype: Any) -> d
         },
         "fingerprint": fp,
         "config": cfg.raw,
-        "versions": batched.versions(),
+        "versions": tables.versions(),
         "timings": {**timing, "compile_s": runner.compile_s, "total_s": time.perf_counter() - t_start},
         "physics_steps": runner.n_windows * runner.timing.arm_every,
         "programs": runner.records,
     }
-    batched.write_text(out / "summary.json", json.dumps(batched.jsonable(doc), indent=2) + "\n")
+    outputs.write_text(out / "summary.json", json.dumps(tables.jsonable(doc), indent=2) + "\n")
     _write_worst(cfg, exp.kind, cols, params, draws, out)
     plot_cdfs(exp.kind, cols, out / "metrics.png", exp.bounds)
     return doc
@@ -202,10 +202,10 @@ PLANT_ONLY_IN_BATCH = (
 )  # fmt: skip
 
 
-def world_batch(cfg: MonteCarloConfig, runner: batched.Runner, ctrl0: Any, draws: Any, idx) -> tuple:
-    """Batched inputs of the worlds ``idx`` for :class:`objimp_jax.experiments.batched.Runner`:
-    controllers, plant perturbations, sensor noise, noise keys, and — for a runner with
-    latency — delays (B,) and per-window jitters (B, n_windows)."""
+def world_batch(cfg: MonteCarloConfig, runner: batched.Runner, ctrl0: Any, draws: Any, idx) -> engine.World:
+    """The worlds ``idx`` for :class:`objimp_jax.experiments.batched.Runner`: controllers,
+    plant perturbations, sensor noise, noise keys, and — for a runner with latency — delays
+    (B,) and per-window jitters (B, n_windows) (zero without)."""
     dtype, b = runner.dtype, len(idx)
     col = lambda name: jnp.asarray(np.stack([np.asarray(draws[i][name]) for i in idx]), dtype)  # noqa: E731
     ctrls = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (b, *x.shape)), ctrl0)
@@ -227,10 +227,10 @@ def world_batch(cfg: MonteCarloConfig, runner: batched.Runner, ctrl0: Any, draws
         frictionloss_scale=col("frictionloss_scale"),
     )  # fmt: skip
     if not runner.latency:
-        return ctrls, plants, noise, keys
+        return runner.worlds(ctrls, plants, noise, keys)
     delay = np.array([int(draws[i]["control_delay"]) for i in idx], np.int32)
     jitter = np.stack([jitter_of(cfg, int(i), int(draws[i]["period_jitter"]), runner.n_windows) for i in idx])
-    return ctrls, plants, noise, keys, delay, jitter
+    return runner.worlds(ctrls, plants, noise, keys, delay, jitter)
 
 
 def world_inputs(cfg: MonteCarloConfig, runner: batched.Runner, ctrl0: Any, draws: Any, idx):
@@ -240,8 +240,8 @@ def world_inputs(cfg: MonteCarloConfig, runner: batched.Runner, ctrl0: Any, draw
     dropped = [k for k in cfg.uncertain if k in PLANT_ONLY_IN_BATCH]
     if dropped:
         raise ObjimpError(f"uncertain {', '.join(dropped)}: not supported here (only with the batched Monte Carlo)")
-    ctrls, plants, noise, keys = world_batch(cfg, runner, ctrl0, draws, idx)[:4]
-    return ctrls, np.asarray(plants.object_mass_scale), noise, keys
+    w = world_batch(cfg, runner, ctrl0, draws, idx)
+    return w.ctrl, np.asarray(w.plants.object_mass_scale), w.noise, w.key
 
 
 def oracle_run(
@@ -255,9 +255,9 @@ def oracle_run(
         return None
     fixed = {int(w): feasibility.oracle_draws(draws[int(w)]) for w in worlds}
     flags: dict[str, list[np.ndarray]] = {}
-    for idx in batched.padded_chunks(len(worlds), chunk):
+    for idx in chunks.padded_chunks(len(worlds), chunk):
         ids = np.asarray(worlds)[idx]
-        r = runner(*world_batch(cfg, runner, ctrl0, fixed, ids))
+        r = runner(world_batch(cfg, runner, ctrl0, fixed, ids))
         for k, v in r.items():
             if k == "pass" or k.startswith("pass_"):
                 flags.setdefault(k, []).append(np.asarray(v, bool)[: len(np.unique(idx))])
@@ -362,17 +362,17 @@ def _write_worst(cfg, kind, cols, params, draws, out: pathlib.Path) -> None:
             "parameters": params[w],
             "wrench_bias_N": draws[w]["wrench_bias"],
             "draws": draws[w],
-            "metrics": {k: cols[k][w] for k in batched.ordered(cols)},
+            "metrics": {k: cols[k][w] for k in tables.ordered(cols)},
             "config": cfg.raw,
         }
-        batched.write_text(out / f"worst_{r}.json", json.dumps(batched.jsonable(doc), indent=2) + "\n")
+        outputs.write_text(out / f"worst_{r}.json", json.dumps(tables.jsonable(doc), indent=2) + "\n")
 
 
 def plot_cdfs(kind: str, cols: dict[str, np.ndarray], path: pathlib.Path, bounds: Any = None) -> None:
     """``metrics.png``: :func:`cdf_figure`, written atomically."""
     from objimp_jax.experiments.plots import figure_png
 
-    batched.write_bytes(path, figure_png(cdf_figure(kind, cols, bounds), dpi=100))
+    outputs.write_bytes(path, figure_png(cdf_figure(kind, cols, bounds), dpi=100))
 
 
 def cdf_figure(kind: str, cols: dict[str, np.ndarray], bounds: Any = None) -> Any:
@@ -418,7 +418,7 @@ def replay(path: str | pathlib.Path, out: str | pathlib.Path, solver: str | None
     rollout and write what ``objimp reproduce`` writes (trajectory, metrics, figure), plus
     ``replay.json`` with the world's parameters. Returns the reproduce-style result.
     ``solver`` replaces the config's solver setting (:mod:`objimp_jax.solvers`)."""
-    from objimp_jax import rollout
+    from objimp_jax import mjx_loop
     from objimp_jax.experiments import config, reproduce
 
     out = outputs.check_output_dir(out, "replay")
@@ -433,17 +433,16 @@ def replay(path: str | pathlib.Path, out: str | pathlib.Path, solver: str | None
         raise ObjimpError(f"{p}: world {w} is not one of the config's {cfg.n_worlds} worlds")
     if solver is not None:
         cfg = dataclasses.replace(cfg, common=dataclasses.replace(cfg.common, solver=solver))
-    with batched.precision(cfg.common.precision) as dtype:
+    with runtime.precision(cfg.common.precision) as dtype:
         exp = experiment_of(cfg.common)
         runner = make_runner(cfg, dtype)
         draw = sample_world(cfg, runner.scene.k, w)
-        inputs = world_batch(cfg, runner, runner.controller(), {w: draw}, [w])
-        ctrl, pert, noise, key, *lat = jax.tree_util.tree_map(lambda x: x[0], inputs)
-        run = rollout.make_mjx_rollout(runner.scene, runner.timing, runner.n_windows)
+        one = jax.tree_util.tree_map(lambda x: x[0], world_batch(cfg, runner, runner.controller(), {w: draw}, [w]))
+        lat = (one.delay, one.jitter) if runner.latency else ()
+        run = mjx_loop.make_mjx_rollout(runner.scene, runner.timing, runner.n_windows)
         t0 = time.perf_counter()
-        mx = perturb.apply(runner.mx, runner.scene, pert)
-        d0 = runner.d0.replace(qpos=perturb.held_home(runner.scene, runner.d0.qpos, pert))
-        args = (mx, d0, ctrl, runner.task, noise, key, *lat)
+        mx, d0 = engine.perturbed(runner.scene, runner.mx, runner.d0, one.plants)
+        args = (mx, d0, one.ctrl, runner.task, one.noise, one.key, *lat)
         t = runner.timing
         parts = {"scene": exp.scene, "coulomb_scale": exp.coulomb_scale, "n_windows": runner.n_windows,
                  "timing": t.key()}  # fmt: skip
@@ -457,7 +456,7 @@ def replay(path: str | pathlib.Path, out: str | pathlib.Path, solver: str | None
             "experiment": exp,
             "scene": runner.scene,
             "rollout": res,
-            "metrics": reproduce.experiment_metrics(exp, res, runner.scene.grasps),
+            "metrics": reproduce.experiment_metrics(exp, res, runner.scene.nominal.grasps),
             "engine": "mjx",
             "solver": exp.solver,
             "compile_s": t1 - t0,
@@ -469,5 +468,5 @@ def replay(path: str | pathlib.Path, out: str | pathlib.Path, solver: str | None
         feas = {k: np.full(w + 1, v[0]) for k, v in one.items() if k != "rule"}  # indexed by world
         info = {"world": w, "seed": cfg.seed, "parameters": _world_params(cfg, w, draw, feas), "source": p.name}
         info["wrench_bias_N"] = draw["wrench_bias"]
-        batched.write_text(out / "replay.json", json.dumps(batched.jsonable(info), indent=2) + "\n")
+        outputs.write_text(out / "replay.json", json.dumps(tables.jsonable(info), indent=2) + "\n")
     return result

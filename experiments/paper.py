@@ -5,112 +5,20 @@
   (experiment 1's "rotation about a fixed point").
 * ``fig5``: the bar moves down onto a scale and presses on it with 10 N (figure 5).
 
-Beyond the paper (same gains and bounds):
+Beyond the paper: ``fig5-slide`` (fig5, then the contact point C slides along the bar
+while it presses: :class:`objimp_jax.tasks.SlidingContactTask`); ``tri-rigid``,
+``tri-point``, ``tri-mixed``, ``tri-frictionless`` (three arms lower a plate as in fig4,
+with the grasp set of ``scenes/triple_*.xml``); ``tri-frictionless-push`` (the third hand
+of tri-frictionless pushes along its contact normal, built up over ``push_ramp``; the law
+holds its null-space part, 2/3 of it); ``aloha-descent`` and ``aloha-press`` (ALOHA's two
+ViperX 300 s, bounds sized to the arm in :attr:`Experiment.bounds`).
 
-* ``fig5-slide``: fig5, then, 1.5 s after contact, the bar slides 0.10 m along itself over
-  the (frictionless) pan in 2.0 s while it keeps pressing: the contact point C moves on
-  the bar on-line (:class:`objimp_jax.tasks.SlidingContactTask`).
-* ``tri-rigid``, ``tri-point``, ``tri-mixed``, ``tri-frictionless``: three arms lower a
-  plate 0.12 m as in fig4, with three rigid grasps, three point contacts with friction,
-  one rigid and two point contacts, and two rigid grasps plus a frictionless push
-  (``scenes/triple_*.xml``; the grasp set comes from the scene, ``f_int_d = 0``).
-* ``tri-frictionless-push``: tri-frictionless with the third hand commanded to push with
-  5 N along its contact normal, built up over the first 0.2 s (quintic, ``push_ramp``;
-  the descent starts at 0.3 s): an internal force, held by the two rigid grasps. The law
-  acts on its null-space part: by the symmetry of the three grasps (120° apart, the push
-  through the centre) the pseudo-inverse spreads a net 5 N over the three force-carrying
-  grasps equally, so the hand keeps 2/3 of it, 10/3 N, and each rigid hand holds 5/3 N
-  against it. The ±1 N bound applies to the internal force's error from that command.
-
-Internal force at non-rigid grasps. Over all six axes of every hand, the split of the
-hands' wrenches into manipulating and internal parts would count as "internal" the load
-the other hands carry for a grasp that cannot push in some direction: in tri-frictionless
-the frictionless hand carries no weight, and that split reads about m g / 3 = 2.45 N along
-Z although the hands squeeze nothing. ``objimp_jax.metrics`` is therefore given the scene's
-grasp set and, where a grasp is not rigid, splits only the transmitted components (the
-quantity the law controls). Where an internal force is commanded, the metric is the split
-of the true wrenches minus the commanded ones (``Record.grasp_wrench_cmd_w``): the error
-from the command, for every grasp type; where none is (every other experiment), nothing
-changes.
-
-The squeeze through the frictionless contact, and why it once swung. The push used to
-swing between about 0.1 and 7 N around its 3.3 N command at 4–5 Hz, with the paper's
-internal-force PI and with the PI off alike. The cause was the plant, not the law: MuJoCo
-regularises the connect that holds hand c on its slider by the bodies' inverse inertia at
-``qpos0``, and the bare 0.01 g slider's, 6.7e4 1/kg along its slides, made that
-regularisation 460 times the mobility along the contact normal (R = 673 against
-A = 1.46 1/kg). The connect was then a spring of 370–3800 N/m with about 1.5 N s/m of
-damping along the normal; the hand went up to 1.9 mm into the plate and back. The law was
-cleared by its own knobs: null-space damping ``A_Id`` from 0 to 80 1/s, the internal-force
-PI on or off, either estimate of eq. 9 and both modules at every physics step left the
-swing unchanged (the law's projector gives the hand 2/3 of the push, the value above). The
-slides now carry an armature of 0.05 kg (sliding inertia only), R is 0.12 A, and the push
-settles: within 0.05 N of 10/3 N after the ramp, on both engines. ``load_scene`` refuses a
-slider whose connect is that soft (``scenes/README.md``). The ramp is needed because
-MuJoCo's equalities are soft at zero violation: a push stepped at t = 0 reads 2.0 N on the
-first tick (the first-sample error, 1.3 N, would fail the bound); built up over 0.2 s, the
-largest error is the start-up transient every three-arm run has (0.5 N at t = 0 here and
-in tri-frictionless, 0.3 N in tri-rigid: the four passes of ``rollout.prime`` leave about
-1 N of error in the external-force estimate, each pass multiplying it by about −0.7 in the
-three-arm scenes, by −0.5 in fig4).
-
-Trajectories (digest §6.7): a quintic (minimum-jerk) blend, starting after 0.3 s of
-holding still and lasting 2.0 s (fig4, fig4-rot; peak speed 0.11 m/s and 0.33 rad/s),
-then 0.7 s of holding. The paper gives neither profile nor duration.
-
-Joint friction. The plant's arms have the toolbox's viscous friction; their Coulomb
-friction (MuJoCo ``frictionloss``) is off in the reproductions (``coulomb_scale = 0``).
-Eq. 16 has no friction term, the controller compensates its nominal friction model at the
-measured velocity, and with the toolbox's full Coulomb friction static friction locks the
-squeeze that builds up while the arms start and stop: the internal force then exceeds
-the paper's ±1 N bound, which the paper's internal-force PI gains (0.2, 0.6) cannot undo
-within the run. ``objimp reproduce --coulomb 1`` runs that case.
-
-Ideal mass (digest §6.4): ``m_d = 1.0 kg`` as quoted by the paper (the real bar has 0.5 kg).
-
-The scale (fig5, fig5-slide). The paper names the environment, a scale, and nothing of
-it; the law's point C is a point. ``scenes/dual_bar_scale.xml`` gives the scale a crowned
-rubber pad: one contact point under the bar, about 1 mm of deflection at 10 N. On the flat
-steel-stiff pad it had before (``dual_bar_scale_hard_pad``: ``--scene``, :data:`OTHER_SCENES`)
-the bar's impact drives 2.1 N of internal force along the bar through the arms' own
-inertia for a few ms, more than the paper's ±1 N "as in experiment 1"; the pad's
-stiffness and the approach speed set that peak, the law's choices hardly move it
-(BENCHMARKS.md, "The impact on the scale").
-
-ALOHA (beyond the paper): ALOHA's two ViperX 300 s holding a 0.4 kg bar by rigid grasps
-(``scenes/aloha_bar.xml``, ``aloha_scale.xml``; ``scenes/README.md``), the arms' model
-computed by MJX from their MJCF. Sized to the arm, bounds stated here and held by
-:attr:`Experiment.bounds`:
-
-* ``aloha-descent``: fig4's profile (0.3 s hold, 2.0 s quintic, 0.7 s hold) over 0.10 m,
-  the descent the arms were placed for (the grasp 0.30 m from each waist axis, the bar
-  from 0.20 m down to 0.10 m above the table; smallest singular value of the wrist
-  Jacobian 0.58, joints at least 45° from their limits over it); peak speed 0.094 m/s.
-  Bounds: the paper's, 1 mm on every axis, ±1 N and ±1 N·m of internal wrench: the arm
-  meets them (each arm carries 1.96 N of the bar, the paper's PUMAs 2.45 N).
-* ``aloha-press``: fig5's approach and rule on the scale 0.05 m under the bar: 0.07 m down
-  in 2.0 s from t = 0.3 s, contact declared at 1 N of estimated external force (fig5's
-  fifth of the command), then 5 N along Z built up over 0.5 s and held to t = 5 s.
-  5 N, not fig5's 10 N: the arms are rated 0.75 kg each, and with the 0.4 kg bar a 5 N
-  press loads each with (0.4 g + 5) / 2 = 4.5 N (0.45 kg), leaving a third of the rating
-  for the internal force and the accelerations (10 N would take 7 N, 0.71 kg, at the
-  rating). Bounds: the scale within 5 ± 0.25 N from 1 s after the first contact (fig5's
-  ±5 % of the command), internal force within ±1 N over the whole run, the impact on the
-  scale included (as fig5's, :func:`objimp_jax.metrics.contact_metrics`), and at least
-  2 s of pressing after the first contact (fig5's).
-
-The squeeze on ALOHA lies along world X, the line joining the grasps (the PUMA scenes'
-is world Y): ``int_force_grasp_line_max_N`` reads it there, ``int_force_y_max_N`` world Y
-(:mod:`objimp_jax.metrics`). The gains start from the paper's (``PAPER_EXP1_GAINS``,
-``PAPER_EXP2_GAINS``), with which both pass their bounds on MJX (float64, nominal world);
-``experiments/configs/tune_aloha_*.toml`` tune them (``objimp reproduce aloha-descent
---gains out/tune/tuned_gains.toml``); both experiments' tuned gains ship (:data:`TUNED_GAINS`,
-``--gains tuned``). aloha-press runs on MJX's default solver (the solver check's choice):
-one Newton step agrees on the nominal world, but is another plant at the impact on the
-scale once the world is perturbed (BENCHMARKS.md, "Solver settings"). As in the paper's
-experiments the arms'
-Coulomb friction is off (``coulomb_scale = 0``; ``--coulomb 1`` keeps the identified
-friction of the shoulder and elbow).
+Choices the paper leaves open: a quintic (minimum-jerk) profile after 0.3 s of holding,
+then 0.7 s of holding (digest §6.7); the ideal mass ``m_d = 1.0 kg`` (digest §6.4); the
+arms' Coulomb friction off (``coulomb_scale = 0``; ``--coulomb 1`` runs it); a crowned
+rubber pad on the scale; at non-rigid grasps the internal-force metric splits only the
+transmitted components, and a commanded squeeze is judged by its error from the command.
+How each was reached, and what was measured on the way: ``docs/experiments.md``.
 """
 
 from __future__ import annotations
@@ -124,9 +32,9 @@ import numpy as np
 
 from objimp_jax import metrics, params, se3
 from objimp_jax.commands import PoseProfile
+from objimp_jax.controller import Timing
 from objimp_jax.errors import ObjimpError
 from objimp_jax.plant import Scene
-from objimp_jax.rollout import Timing
 from objimp_jax.tasks import ContactTask, FreeMotion, SlidingContactTask
 
 
@@ -360,8 +268,10 @@ def force_judged(exp: Experiment) -> Experiment:
     return dataclasses.replace(exp, bounds=dataclasses.replace(exp.bounds, force_cmd=float(exp.move["force"])))
 
 
-def make_gains(exp: Experiment, scene: Scene, dtype: Any = jnp.float32, **overrides: Any) -> params.Gains:
-    return params.make_gains(scene.grasps, dtype=dtype, **{**exp.gains, **overrides})
+def make_gains(exp: Experiment, scene: Scene, **overrides: Any) -> params.Gains:
+    """The experiment's gains on the scene's grasp set with ``overrides`` on top (gains, or
+    ``dtype``: :func:`objimp_jax.params.make_gains` and its defaults)."""
+    return params.make_gains(scene.nominal.grasps, **{**exp.gains, **overrides})
 
 
 def build_task(
@@ -399,9 +309,9 @@ def push_command(scene: Scene, push: float) -> np.ndarray:
     """(d,) commanded internal components: ``push`` newtons along the normal of every
     frictionless contact (the hand pushing on the object), zero elsewhere. The law acts on
     its null-space part, so the rest of the grasp set holds against the push."""
-    f = np.zeros(scene.grasps.d)
-    ends = np.cumsum(scene.grasps.dims)
-    for kind, end in zip(scene.grasps.kinds, ends, strict=True):
+    f = np.zeros(scene.nominal.grasps.d)
+    ends = np.cumsum(scene.nominal.grasps.dims)
+    for kind, end in zip(scene.nominal.grasps.kinds, ends, strict=True):
         if kind == "frictionless":
             f[end - 1] = push
     return f

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from objimp_jax import metrics, outputs, programs, rollout, solvers
+from objimp_jax import c_loop, controller, metrics, mjx_loop, outputs, programs, records, solvers
 from objimp_jax.errors import ObjimpError
 from objimp_jax.experiments import paper
 from objimp_jax.plant import load_scene
@@ -64,11 +64,11 @@ def run_experiment(
         out = jax.block_until_ready(program(*args))
     else:
         program = None
-        ctrl = rollout.nominal_controller(scene, paper.make_gains(exp, scene, dtype=dtype), timing, dtype)
+        ctrl = controller.nominal_controller(scene, paper.make_gains(exp, scene, dtype=dtype), timing, dtype)
         t_compiled = t_start
-        out = rollout.run_c(scene, ctrl, paper.build_task(exp, scene, dtype), timing, n_windows)
+        out = c_loop.run_c(scene, ctrl, paper.build_task(exp, scene, dtype), timing, n_windows)
     t_end = time.perf_counter()
-    m = experiment_metrics(exp, out, scene.grasps)
+    m = experiment_metrics(exp, out, scene.nominal.grasps)
     return {
         "experiment": exp,
         "scene": scene,
@@ -95,9 +95,9 @@ def mjx_program(exp: paper.Experiment, dtype: Any = jnp.float64) -> tuple[progra
         bool(jax.config.jax_enable_x64), exp.scene, exp.coulomb_scale, timing, exp.duration, "mjx"
     )
     n_windows = round(exp.duration / (timing.arm_every * scene.dt))
-    ctrl = rollout.nominal_controller(scene, paper.make_gains(exp, scene, dtype=dtype), timing, dtype)
+    ctrl = controller.nominal_controller(scene, paper.make_gains(exp, scene, dtype=dtype), timing, dtype)
     task = paper.build_task(exp, scene, dtype)
-    mx, d0 = rollout.mjx_home(scene, dtype)
+    mx, d0 = mjx_loop.mjx_home(scene, dtype)
     args = (solvers.apply_solver(mx, exp.solver), d0, ctrl, task)
     key = jax.tree_util.tree_structure(args), dtype
     if key not in executables:
@@ -109,18 +109,20 @@ def mjx_program(exp: paper.Experiment, dtype: Any = jnp.float64) -> tuple[progra
 
 
 @functools.cache
-def _compiled(x64: bool, scene_name: str, coulomb_scale: float, timing: rollout.Timing, duration: float, engine: str):
+def _compiled(
+    x64: bool, scene_name: str, coulomb_scale: float, timing: controller.Timing, duration: float, engine: str
+):
     """The scene, the jitted rollout and its compiled executables (by argument structure),
     shared by experiments with the same scene and length: fig4 and fig4-rot compile once.
     ``x64``: JAX's x64 mode, in which the scene's models are built (see
-    :func:`objimp_jax.experiments.batched.batched_program`)."""
+    :func:`objimp_jax.engine.scene`)."""
     scene = load_scene(scene_name, coulomb_scale=coulomb_scale)
     n_windows = round(duration / (timing.arm_every * scene.dt))
-    fn = (rollout.make_mjx_rollout(scene, timing, n_windows), {}) if engine == "mjx" else None
+    fn = (mjx_loop.make_mjx_rollout(scene, timing, n_windows), {}) if engine == "mjx" else None
     return scene, fn
 
 
-def experiment_metrics(exp: paper.Experiment, out: rollout.Rollout, grasps=None) -> dict[str, Any]:
+def experiment_metrics(exp: paper.Experiment, out: records.Rollout, grasps=None) -> dict[str, Any]:
     """:func:`objimp_jax.metrics.rollout_metrics` of one run against the experiment's
     bounds, as numpy (``grasps``: the scene's, for the internal wrench at non-rigid grasps)."""
     return jax.tree_util.tree_map(np.asarray, metrics.rollout_metrics(exp.kind, out, grasps, exp.bounds))
@@ -203,7 +205,7 @@ def write_outputs(result: dict[str, Any], out_dir: pathlib.Path) -> None:
     from objimp_jax.experiments.plots import plot_experiment
 
     figure = io.BytesIO()
-    plot_experiment(exp, rec, result["metrics"], figure, result["scene"].grasps)
+    plot_experiment(exp, rec, result["metrics"], figure, result["scene"].nominal.grasps)
     outputs.write_files(
         out_dir,
         {

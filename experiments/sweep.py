@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from objimp_jax import outputs, progress
-from objimp_jax.experiments import batched
+from objimp_jax import outputs, progress, runtime
+from objimp_jax.experiments import batched, chunks, tables
 from objimp_jax.experiments.config import (
     GAIN_KEYS,
     STATIC_KEYS,
@@ -40,7 +40,7 @@ def run_sweep(cfg: SweepConfig, out: str | pathlib.Path, force: bool = False) ->
     """Run the sweep ``cfg`` into ``out`` (resuming from its chunks); the ``sweep.json``
     document. ``out`` is checked first (:func:`objimp_jax.outputs.check_output_dir`)."""
     out = outputs.check_output_dir(out, "sweep")
-    with batched.precision(cfg.common.precision) as dtype:
+    with runtime.precision(cfg.common.precision) as dtype:
         return _run(cfg, out, force, dtype)
 
 
@@ -53,11 +53,11 @@ def groups(configs: list[dict[str, Any]]) -> dict[tuple, list[int]]:
 
 
 def group_chunks(configs: list[dict[str, Any]], chunk: int) -> list[np.ndarray]:
-    """Padded chunks (see :func:`objimp_jax.experiments.batched.padded_chunks`) that never mix groups."""
+    """Padded chunks (see :func:`objimp_jax.experiments.chunks.padded_chunks`) that never mix groups."""
     out = []
     for members in groups(configs).values():
         m = np.asarray(members)
-        out += [m[idx] for idx in batched.padded_chunks(len(m), chunk)]  # one shape: one compilation
+        out += [m[idx] for idx in chunks.padded_chunks(len(m), chunk)]  # one shape: one compilation
     return out
 
 
@@ -88,13 +88,13 @@ def _run(cfg: SweepConfig, out: pathlib.Path, force: bool, dtype: Any) -> dict[s
         runner_for(c)
     per_world = max(r.world_bytes for r in runners.values())
     chunk = batched.chunk_size(cfg.common.chunk, max(len(m) for m in groups(configs).values()), per_world)
-    chunks = group_chunks(configs, chunk)
-    batched.prepare_dir(out, cfg.raw, fp, force, job="sweep")  # after every refusal: a refused run leaves DIR as it was
+    grouped = group_chunks(configs, chunk)
+    chunks.prepare_dir(out, cfg.raw, fp, force, job="sweep")  # after every refusal: a refused run leaves DIR as it was
     if note := solver_caveat(cfg.common):
         progress.write(f"sweep: {note}")
-    res, timing = batched.run_chunks(out, len(configs), chunk, run_chunk, "sweep", chunks=chunks)
-    cols = batched.flat_columns(res)
-    batched.write_results(out, configs, cols, next(iter(runners.values())).scene.grasps)
+    res, timing = chunks.run_chunks(out, len(configs), chunk, run_chunk, "sweep", chunks=grouped)
+    cols = tables.flat_columns(res)
+    tables.write_results(out, configs, cols, next(iter(runners.values())).scene.nominal.grasps)
     n_pass = int(np.sum(cols["pass"]))
     doc = {
         "experiment": exp.name,
@@ -108,7 +108,7 @@ def _run(cfg: SweepConfig, out: pathlib.Path, force: bool, dtype: Any) -> dict[s
         "n_diverged": int(np.sum(cols["diverged"])),
         "fingerprint": fp,
         "config": cfg.raw,
-        "versions": batched.versions(),
+        "versions": tables.versions(),
         "timings": {
             **timing,
             "compile_s": sum(r.compile_s for r in runners.values()),
@@ -118,7 +118,7 @@ def _run(cfg: SweepConfig, out: pathlib.Path, force: bool, dtype: Any) -> dict[s
         "physics_steps": [r.n_windows * r.timing.arm_every for r in runners.values()],
         "programs": [rec for r in runners.values() for rec in r.records],
     }
-    batched.write_text(out / "sweep.json", _dumps(doc))
+    outputs.write_text(out / "sweep.json", _dumps(doc))
     plot_sweep(cfg, exp.kind, cols, out / "sweep.png", exp.bounds)
     return doc
 
@@ -126,7 +126,7 @@ def _run(cfg: SweepConfig, out: pathlib.Path, force: bool, dtype: Any) -> dict[s
 def _dumps(doc: dict[str, Any]) -> str:
     import json
 
-    return json.dumps(batched.jsonable(doc), indent=2) + "\n"
+    return json.dumps(tables.jsonable(doc), indent=2) + "\n"
 
 
 def _label(v: Any) -> str:
@@ -143,7 +143,7 @@ def headline(kind: str, cols: dict[str, np.ndarray], bounds: Any = None) -> list
     b = metrics.PAPER_BOUNDS if bounds is None else bounds
 
     def peak(prefix: str) -> np.ndarray:
-        return np.max(np.stack([cols[f"{prefix}_{a}"] for a in batched.AXES]), axis=0)
+        return np.max(np.stack([cols[f"{prefix}_{a}"] for a in tables.AXES]), axis=0)
 
     if kind == "free":
         return [
@@ -162,7 +162,7 @@ def plot_sweep(
     """``sweep.png``: :func:`sweep_figure`, written atomically."""
     from objimp_jax.experiments.plots import figure_png
 
-    batched.write_bytes(path, figure_png(sweep_figure(cfg, kind, cols, bounds), dpi=110))
+    outputs.write_bytes(path, figure_png(sweep_figure(cfg, kind, cols, bounds), dpi=110))
 
 
 def sweep_figure(cfg: SweepConfig, kind: str, cols: dict[str, np.ndarray], bounds: Any = None) -> Any:

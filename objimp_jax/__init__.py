@@ -1,18 +1,10 @@
 """objimp-jax: object-impedance coordination of several robot arms, in JAX and MJX.
 
-Layers, imported one way (a test enforces it):
-
-* core: ``se3`` (frames), ``grasp`` (grasp types and maps), ``objects`` (object
-  dynamics), ``params`` (gains), ``law`` (object and arm modules), ``arm`` (the
-  controller's arm models: the PUMA 560's DH model, and ``arm_mjcf``, any arm by MJX from
-  its MJCF), ``commands``/``tasks`` (what the object is told to do),
-  ``plant`` (MuJoCo scenes and sensing), ``scenes`` (the shipped MJCF files), ``perturb``
-  (plants that differ from the models), ``rollout`` (the closed loop), ``metrics`` (the
-  paper's bounds), ``runtime`` (JAX settings), ``errors``;
-* jobs: ``experiments`` (the paper's experiments, reproduction, sweeps, Monte Carlo,
-  baselines), ``tuning`` (gain tuning), ``bench`` (benchmarks);
-* interfaces: ``api`` (the Python API, whose names are attributes of this package) and
-  ``cli`` (the ``objimp`` command).
+Layers, imported one way (a test enforces it): the core (``objimp_jax.*``: the law, the
+arm models, scenes, the closed loop, the batched engine), the experiments
+(``objimp_jax.experiments``), the jobs (``objimp_jax.tuning``, ``objimp_jax.bench``) and
+the interfaces (``api``, whose names are attributes of this package, and ``cli``, the
+``objimp`` command). README's "Architecture" names every module's job.
 
 Importing the package imports no JAX, so :func:`configure_jax` can set JAX up first; the
 API's other names import on first use.
@@ -25,26 +17,22 @@ from typing import Any
 
 __version__ = "0.1.0"
 
-# name -> module it comes from (imported on first access)
-_LAZY = {
-    "configure_jax": "objimp_jax.runtime",
-    **{
-        n: "objimp_jax.api"
-        for n in (
-            "experiment",
-            "experiment_names",
-            "load_gains",
-            "load_scene",
-            "make_gains",
-            "paper_metrics",
-            "render_run",
-            "run",
-            "run_batch",
-        )
-    },
-}
+# The API's names, attributes of this package (the API's __all__), each imported on first access.
+API_NAMES = (
+    "configure_jax",
+    "experiment",
+    "experiment_names",
+    "load_gains",
+    "load_scene",
+    "make_gains",
+    "paper_metrics",
+    "render_run",
+    "run",
+    "run_batch",
+)
+_LAZY = {n: "objimp_jax.runtime" if n == "configure_jax" else "objimp_jax.api" for n in API_NAMES}
 
-__all__ = ["__version__", *_LAZY]
+__all__ = ["__version__", *API_NAMES]
 
 
 def __getattr__(name: str) -> Any:

@@ -30,27 +30,17 @@ from typing import Any
 
 import numpy as np
 
+from objimp_jax import API_NAMES
 from objimp_jax.errors import ObjimpError
 from objimp_jax.experiments import batched, paper, reproduce
 from objimp_jax.experiments.config import load_gains_file
 from objimp_jax.params import Gains
 from objimp_jax.plant import Scene
 from objimp_jax.plant import load_scene as _load_scene
-from objimp_jax.rollout import Rollout
-from objimp_jax.runtime import configure_jax
+from objimp_jax.records import Rollout
+from objimp_jax.runtime import precision as _precision
 
-__all__ = [
-    "configure_jax",
-    "experiment",
-    "experiment_names",
-    "load_gains",
-    "load_scene",
-    "make_gains",
-    "paper_metrics",
-    "render_run",
-    "run",
-    "run_batch",
-]
+__all__ = list(API_NAMES)
 
 
 def experiment_names() -> tuple[str, ...]:
@@ -78,21 +68,20 @@ def experiment(name: str, **changes: Any) -> paper.Experiment:
     return out if "bounds" in changes else paper.force_judged(out)
 
 
-def load_scene(name: str, coulomb_scale: float = 0.0, arm_model: str = "auto") -> Scene:
-    """The shipped scene ``name`` (see ``scenes/README.md``), with the arms' Coulomb
-    friction times ``coulomb_scale`` (0, as the reproductions run, by default) and the
-    controller's arm model ``arm_model`` ("auto", "dh" or "mjcf": :func:`objimp_jax.plant.load_scene`)."""
-    return _load_scene(name, coulomb_scale=coulomb_scale, arm_model=arm_model)
+def load_scene(name: str, **kwargs: Any) -> Scene:
+    """The shipped scene ``name`` (see ``scenes/README.md``); ``kwargs`` are those of
+    :func:`objimp_jax.plant.load_scene`, with its defaults: ``coulomb_scale`` 0 (the arms'
+    Coulomb friction off, as the reproductions run) and ``arm_model`` "auto"."""
+    return _load_scene(name, **kwargs)
 
 
-def make_gains(scene: Scene, dtype: Any = None, **kwargs: Any) -> Gains:
-    """Validated gains for the scene's grasp set (:func:`objimp_jax.params.make_gains`;
-    defaults are the paper's experiment 1), float64 unless ``dtype`` is given."""
-    import jax.numpy as jnp
-
+def make_gains(scene: Scene, **kwargs: Any) -> Gains:
+    """Validated gains for the scene's grasp set; ``kwargs`` are those of
+    :func:`objimp_jax.params.make_gains`, with its defaults (the paper's experiment 1,
+    ``dtype`` float32)."""
     from objimp_jax.params import make_gains as _make
 
-    return _make(scene.grasps, dtype=jnp.float64 if dtype is None else dtype, **kwargs)
+    return _make(scene.nominal.grasps, **kwargs)
 
 
 def load_gains(path: str) -> dict[str, Any]:
@@ -115,11 +104,11 @@ def run(
     """One closed-loop world of ``exp`` on MJX (``engine="mjx"``) or the MuJoCo C engine
     (``"c"``), the experiment's gains with ``gains`` on top.
 
-    Returns a dict: ``rollout`` (:class:`objimp_jax.rollout.Rollout`), ``metrics`` (the
+    Returns a dict: ``rollout`` (:class:`objimp_jax.records.Rollout`), ``metrics`` (the
     paper's bounds, numpy, with ``pass``), ``scene``, ``experiment``, ``compile_s``,
     ``run_s``. The compiled rollout is reused by later calls of the same shape.
     """
-    with batched.precision(precision) as dtype:
+    with _precision(precision) as dtype:
         return reproduce.run_experiment(_exp(exp), engine=engine, dtype=dtype, coulomb_scale=coulomb_scale, gains=gains)
 
 
@@ -138,13 +127,13 @@ def run_batch(
         raise ObjimpError("run_batch: gains is empty (one dict of gain overrides per world)")
     if object_mass_scale is not None and len(object_mass_scale) != len(gains):
         raise ObjimpError(f"run_batch: {len(object_mass_scale)} object mass factors for {len(gains)} worlds")
-    with batched.precision(precision) as dtype:
+    with _precision(precision) as dtype:
         return batched.Runner(_exp(exp), dtype).run_gains(list(gains), object_mass_scale)
 
 
 def paper_metrics(exp: str | paper.Experiment, rollout: Rollout, scene: Scene) -> dict[str, Any]:
     """The paper's bounds of one rollout (:func:`objimp_jax.metrics.rollout_metrics`), numpy."""
-    return reproduce.experiment_metrics(_exp(exp), rollout, scene.grasps)
+    return reproduce.experiment_metrics(_exp(exp), rollout, scene.nominal.grasps)
 
 
 def render_run(run_or_trajectory: dict[str, Any] | str, out: str, **options: Any) -> dict[str, Any]:

@@ -1,31 +1,26 @@
 """The controller's arm model computed by MJX from an MJCF: any serial arm MuJoCo can load.
 
-:mod:`objimp_jax.arm` holds the PUMA 560's model written out by hand from its DH
-parameters. This module computes the same quantities for any arm from an MJX model of
-the arm *alone*: its bodies, joints, inertias, armature and fixed tendons copied from a
-scene (the subtree under the arm's base, the base fixed at its pose in the world, static
-bodies fused into the links that carry them), with the wrist force/torque site as the
-tool frame. That model is the controller's own nominal copy: a plant perturbed per world
-(mass, friction, ...) leaves it as it was, and it can be changed apart from the plant
+One implementation of :class:`objimp_jax.arm.ArmModel` (its conventions hold here); the
+other, :class:`objimp_jax.arm_dh.ArmParams`, is the PUMA 560's written out by hand from its
+DH parameters. This one computes the same quantities for any arm from an MJX model of the
+arm *alone* (:func:`objimp_jax.mjcf_model.arm_alone`: its bodies, joints, inertias, armature
+and fixed tendons copied from a scene, the base fixed at its pose in the world, static bodies
+fused into the links that carry them), with the wrist force/torque site as the tool frame.
+That model is the controller's own nominal copy: a plant perturbed per world (mass,
+friction, ...) leaves it as it was, and it can be changed apart from the plant
 (``arm.replace(model=arm.model.replace(...))``).
 
-:func:`dynamics_terms` gives ``J``, ``J̇ q̇``, ``M`` and ``h`` from one pass of MJX's
+:meth:`MjcfArm.dynamics_terms` gives ``J``, ``J̇ q̇``, ``M`` and ``h`` from one pass of MJX's
 stages (kinematics, composite inertia, velocities, RNE), which is what the arm module
-calls; the other functions run the stages they need.
-
-Call these functions through :mod:`objimp_jax.arm` (``arm.fk``, ``arm.mass_matrix``, ...),
-which dispatches on the parameters' type, so the law runs on either model.
-
-Conventions are those of :mod:`objimp_jax.arm`: body twists ``[v; ω]`` of the tool frame
-in tool axes, ``τ = M(q) q̈ + h(q, q̇)`` with ``M`` including the armature (dof and fixed
-tendon armature, as MuJoCo's ``mj_fullM``) and ``h`` MuJoCo's ``qfrc_bias`` (Coriolis,
-centrifugal, gravity); friction kept apart (``arm.friction``: viscous ``dof_damping`` and
-symmetric Coulomb ``dof_frictionloss``).
+calls; the other methods run the stages they need. ``M`` includes the dof and fixed-tendon
+armature (as MuJoCo's ``mj_fullM``), ``h`` is MuJoCo's ``qfrc_bias``; friction is kept
+apart (:func:`objimp_jax.arm.friction`: viscous ``dof_damping`` and symmetric Coulomb
+``dof_frictionloss``). Programs of these models compile with
+:data:`objimp_jax.xla_options.COMPILER_OPTIONS`.
 """
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -38,52 +33,20 @@ from jax import Array
 from objimp_jax._pytree import pytree_dataclass, static_field
 from objimp_jax.backends import mjx  # MJX, imported quietly
 from objimp_jax.errors import ObjimpError
+from objimp_jax.mjcf_model import TOOL_SITE, chain_joints
 
-__all__ = [
-    "COMPILER_OPTIONS",
-    "TOOL_SITE",
-    "MjcfArm",
-    "arm_alone",
-    "backend_options",
-    "bias",
-    "body_jacobian",
-    "chain_joints",
-    "compiler_options",
-    "dynamics_terms",
-    "fk",
-    "from_model",
-    "gravity",
-    "holds_mjcf_arm",
-    "jacobian_and_jdot_qdot",
-    "jdot_qdot",
-    "jit",
-    "link_poses",
-    "mass_matrix",
-    "rnea",
-]
-
-TOOL_SITE = "tool"  # the tool (wrist sensor) site of a model made by arm_alone
-
-# XLA options of every program that holds an MJCF arm model. MJX's stages on an arm alone
-# (a handful of bodies, one per tree level) run far slower than they should with two of
-# XLA's CPU settings, measured on a ViperX 300 s on the 2-core CPU:
-# * below backend optimisation level 1 (``XLA_FLAGS=--xla_backend_optimization_level=0``,
-#   or ``objimp tune``'s ``compile = "fast"``) one kinematics pass takes 13 ms against
-#   0.2 ms (a whole scene's kinematics does not slow down); level 3 is XLA's default;
-# * with XLA's newer CPU fusion emitters (its default) ``dynamics_terms`` of one arm takes
-#   7.4 ms against 0.55 ms with the older ones (the PUMA's DH model: 0.17 ms either way).
-# The CPU's option goes to CPU compiles only: a GPU's compiler refuses an option it does not
-# know ("No such compile option"), so :func:`backend_options` leaves it out there.
-COMPILER_OPTIONS = {"xla_backend_optimization_level": 3, "xla_cpu_use_fusion_emitters": False}
+__all__ = ["MjcfArm", "from_model"]
 
 
 @pytree_dataclass
 class MjcfArm:
-    """Nominal model of one serial arm as an MJX model of the arm alone.
+    """Nominal model of one serial arm as an MJX model of the arm alone, an
+    :class:`~objimp_jax.arm.ArmModel` computed by MJX's stages.
 
     Attributes:
-        model: ``mjx.Model`` of the arm alone (:func:`arm_alone`): ``nq = nv = n``, qpos
-            ``i`` is joint ``i`` counted from the base, the base fixed in the world.
+        model: ``mjx.Model`` of the arm alone (:func:`objimp_jax.mjcf_model.arm_alone`):
+            ``nq = nv = n``, qpos ``i`` is joint ``i`` counted from the base, the base fixed
+            in the world.
         viscous: (n,) joint viscous friction, ``dof_damping`` (N m s/rad).
         coulomb_pos: (n,) Coulomb friction for q̇ > 0, ``dof_frictionloss`` (N m, ≥ 0).
         coulomb_neg: (n,) Coulomb friction for q̇ < 0, ``-dof_frictionloss`` (N m, ≤ 0).
@@ -115,188 +78,59 @@ class MjcfArm:
         """Number of joints."""
         return len(self.link_bodies)
 
+    def link_poses(self, q: Array) -> tuple[Array, Array]:
+        """World poses of the body each joint moves, base outwards."""
+        d = mjx.kinematics(self.model, _raw(self, q))
+        ids = np.asarray(self.link_bodies)
+        return d.xmat[ids].astype(self.dtype), d.xpos[ids].astype(self.dtype)
 
-def holds_mjcf_arm(tree: Any) -> bool:
-    """Whether the pytree ``tree`` holds an :class:`MjcfArm`."""
-    leaves = jax.tree_util.tree_leaves(tree, is_leaf=lambda x: isinstance(x, MjcfArm))
-    return any(isinstance(x, MjcfArm) for x in leaves)
+    def fk(self, q: Array) -> tuple[Array, Array]:
+        """Pose of the tool site after MJX's kinematics."""
+        d = mjx.kinematics(self.model, _raw(self, q))
+        return d.site_xmat[self.tool_site].astype(self.dtype), d.site_xpos[self.tool_site].astype(self.dtype)
 
+    def body_jacobian(self, q: Array) -> Array:
+        """MJX's world-axes Jacobian of the tool point, rotated into tool axes."""
+        return _jacobian(self, _positions(self, q))[0].astype(self.dtype)
 
-def backend_options() -> dict[str, Any]:
-    """:data:`COMPILER_OPTIONS` for the backend JAX compiles for (its default one): all of
-    them on a CPU, elsewhere those that are not the CPU's own (``xla_cpu_*``)."""
-    cpu = jax.default_backend() == "cpu"
-    return {k: v for k, v in COMPILER_OPTIONS.items() if cpu or not k.startswith("xla_cpu_")}
+    def jacobian_and_jdot_qdot(self, q: Array, qd: Array) -> tuple[Array, Array]:
+        """``J`` and ``J̇ q̇`` from one pass of the position stages and ``com_vel``."""
+        d = mjx.com_vel(self.model, _positions(self, q, qd))
+        J, R = _jacobian(self, d)
+        return J.astype(self.dtype), _jdot_qdot(self, d, J, R).astype(self.dtype)
 
+    def jdot_qdot(self, q: Array, qd: Array) -> Array:
+        """``J̇ q̇`` from :meth:`jacobian_and_jdot_qdot`."""
+        return self.jacobian_and_jdot_qdot(q, qd)[1]
 
-class _BackendJit:
-    """``jax.jit`` of ``fun`` made at first use, once the backend is known (a module may
-    wrap its functions at import): calls and attributes (``lower``, ...) go to it."""
+    def rnea(self, q: Array, qd: Array, qdd: Array, g: bool = True) -> Array:
+        """``M q̈ + h``, with the model's gravity set to zero where ``g`` is false."""
+        arm = self
+        if not g:
+            opt = arm.model.opt
+            arm = arm.replace(model=arm.model.replace(opt=opt.replace(gravity=jnp.zeros_like(opt.gravity))))
+        return arm.mass_matrix(q) @ jnp.asarray(qdd, arm.dtype) + arm.bias(q, qd)
 
-    def __init__(self, fun: Any, options: dict[str, Any], kwargs: dict[str, Any]) -> None:
-        functools.update_wrapper(self, fun)
-        self._fun, self._options, self._kwargs, self._jitted = fun, options, kwargs, None
+    def mass_matrix(self, q: Array) -> Array:
+        """MuJoCo's ``mj_fullM`` after the position stages and ``crb``."""
+        return _mass(self, _positions(self, q)).astype(self.dtype)
 
-    def _get(self) -> Any:
-        if self._jitted is None:
-            opts = {**backend_options(), **self._options}
-            self._jitted = jax.jit(self._fun, compiler_options=opts, **self._kwargs)
-        return self._jitted
+    def bias(self, q: Array, qd: Array) -> Array:
+        """MuJoCo's ``qfrc_bias`` after the position stages, ``com_vel`` and ``rne``."""
+        return _bias(self, mjx.com_vel(self.model, _positions(self, q, qd))).astype(self.dtype)
 
-    def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        return self._get()(*args, **kwargs)
+    def gravity(self, q: Array) -> Array:
+        """``g(q)``: :meth:`bias` at ``q̇ = 0``."""
+        return self.bias(q, jnp.zeros(self.n, self.dtype))
 
-    def __getattr__(self, name: str) -> Any:
-        if name.startswith("__") or name in ("_fun", "_options", "_kwargs", "_jitted"):
-            raise AttributeError(name)
-        return getattr(self._get(), name)
-
-
-def jit(fun: Any, **kwargs: Any) -> Any:
-    """``jax.jit`` of a function of MJCF arm models, with :func:`backend_options` (what the
-    package's own programs get from :func:`compiler_options`), made at the first call."""
-    return _BackendJit(fun, kwargs.pop("compiler_options", {}), kwargs)
-
-
-def compiler_options(tree: Any, options: dict[str, Any] | None = None) -> dict[str, Any] | None:
-    """XLA compiler options of a program of the arguments ``tree``: ``options``, with
-    :func:`backend_options` where ``tree`` holds an MJCF arm model."""
-    return {**(options or {}), **backend_options()} if holds_mjcf_arm(tree) else options
-
-
-# ----------------------------------------------------------------------------------------
-# Building the model
-
-
-def _subtree(m: mujoco.MjModel, root: int) -> list[int]:
-    """Bodies of the subtree under ``root`` (itself first), in MuJoCo's order."""
-    out = [root]
-    for b in range(root + 1, m.nbody):
-        if int(m.body_parentid[b]) in out:
-            out.append(b)
-    return out
-
-
-def _name(m: mujoco.MjModel, kind: mujoco.mjtObj, i: int) -> str:
-    return mujoco.mj_id2name(m, kind, i) or f"#{i}"
-
-
-def chain_joints(m: mujoco.MjModel, root: int, tool_site: int) -> list[int]:
-    """Joint ids of the serial chain from body ``root`` to the body of ``tool_site``.
-
-    Args:
-        m: a compiled MuJoCo model.
-        root: body id of the arm's base (fixed: no joint on it or above it).
-        tool_site: site id of the tool frame, on a body of the subtree under ``root``.
-
-    Returns:
-        Joint ids, base outwards.
-
-    Raises:
-        ObjimpError: if the site is not under ``root``, the base can move, a joint of the
-            chain is not a hinge or a slide, or a joint of the subtree lies off the chain.
-    """
-    b = int(m.site_bodyid[tool_site])
-    path = []
-    while b != root:
-        if b <= 0:
-            raise ObjimpError(
-                f"site {_name(m, mujoco.mjtObj.mjOBJ_SITE, tool_site)!r} is not on the arm under body "
-                f"{_name(m, mujoco.mjtObj.mjOBJ_BODY, root)!r}"
-            )
-        path.append(b)
-        b = int(m.body_parentid[b])
-    b = root
-    while b > 0:
-        if m.body_jntnum[b]:
-            raise ObjimpError(f"the arm's base {_name(m, mujoco.mjtObj.mjOBJ_BODY, root)!r} is not fixed in the world")
-        b = int(m.body_parentid[b])
-    on_path = set(path)
-    joints = []
-    for body in _subtree(m, root):
-        for j in range(int(m.body_jntadr[body]), int(m.body_jntadr[body] + m.body_jntnum[body])):
-            name = _name(m, mujoco.mjtObj.mjOBJ_JOINT, j)
-            if body not in on_path:
-                raise ObjimpError(f"joint {name!r} of the arm is not on the chain to its sensor site")
-            if int(m.jnt_type[j]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
-                raise ObjimpError(f"joint {name!r} of the arm is neither a hinge nor a slide")
-            joints.append(j)
-    return joints
-
-
-def arm_alone(m: mujoco.MjModel, root: int, tool_site: int, T_world_base: np.ndarray | None = None) -> mujoco.MjModel:
-    """A MuJoCo model of one arm alone, copied from a scene.
-
-    The copy holds the subtree under ``root`` with its masses, inertias, joints (axis,
-    anchor, reference, range, armature, damping, frictionloss) and the fixed tendons
-    among its joints (their armature adds to M), and one site ``"tool"`` where
-    ``tool_site`` is. It has no geoms, actuators, sensors or equalities: only what the
-    controller's model needs. Gravity is the scene's. Static bodies (no joint) are fused
-    into the bodies that carry them (MuJoCo's ``fusestatic``: the same dynamics; MJX's
-    kinematics of jointless bodies compiles to code tens of times slower on the CPU).
-    Bodies carry no names and joints the names ``q0``, ``q1``, ..., so that copies of like
-    arms have like structure (they stack over arms).
-
-    Args:
-        m: the scene's compiled model.
-        root: body id of the arm's base.
-        tool_site: site id of the tool (wrist sensor) frame.
-        T_world_base: (4, 4) pose of the base in the world; by default the base's pose in
-            ``m`` at ``qpos0`` (the base is fixed, so at every state).
-
-    Returns:
-        The compiled model; qpos ``i`` is the i-th joint of :func:`chain_joints`.
-    """
-    joints = chain_joints(m, root, tool_site)
-    if T_world_base is None:
-        d = mujoco.MjData(m)
-        mujoco.mj_kinematics(m, d)
-        pos, quat = d.xpos[root].copy(), d.xquat[root].copy()
-    else:
-        pos, quat = np.asarray(T_world_base[:3, 3], float), np.zeros(4)
-        mujoco.mju_mat2Quat(quat, np.asarray(T_world_base[:3, :3], float).reshape(-1))
-    spec = mujoco.MjSpec()
-    spec.compiler.degree = False  # the compiled model's angles (ranges, refs) are radians
-    spec.compiler.fusestatic = True
-    spec.option.gravity = m.opt.gravity.copy()
-    made: dict[int, Any] = {}
-    for b in _subtree(m, root):
-        parent = spec.worldbody if b == root else made[int(m.body_parentid[b])]
-        body_pos, body_quat = (pos, quat) if b == root else (m.body_pos[b], m.body_quat[b])
-        made[b] = parent.add_body(
-            pos=body_pos,
-            quat=body_quat,
-            mass=m.body_mass[b],
-            ipos=m.body_ipos[b],
-            iquat=m.body_iquat[b],
-            inertia=m.body_inertia[b],
-            explicitinertial=True,
-        )
-    names = {}
-    for i, j in enumerate(joints):
-        dof = int(m.jnt_dofadr[j])
-        names[j] = f"q{i}"
-        made[int(m.jnt_bodyid[j])].add_joint(
-            name=names[j],
-            type=mujoco.mjtJoint(m.jnt_type[j]),
-            axis=m.jnt_axis[j],
-            pos=m.jnt_pos[j],
-            ref=m.qpos0[m.jnt_qposadr[j]],
-            limited=mujoco.mjtLimited.mjLIMITED_TRUE if m.jnt_limited[j] else mujoco.mjtLimited.mjLIMITED_FALSE,
-            range=m.jnt_range[j],
-            armature=m.dof_armature[dof],
-            damping=m.dof_damping[dof],
-            frictionloss=m.dof_frictionloss[dof],
-        )
-    made[int(m.site_bodyid[tool_site])].add_site(name=TOOL_SITE, pos=m.site_pos[tool_site], quat=m.site_quat[tool_site])
-    for t in range(m.ntendon):
-        wraps = range(int(m.tendon_adr[t]), int(m.tendon_adr[t] + m.tendon_num[t]))
-        joint_wraps = (int(m.wrap_type[w]) == int(mujoco.mjtWrap.mjWRAP_JOINT) for w in wraps)
-        if all(joint_wraps) and all(int(m.wrap_objid[w]) in names for w in wraps):
-            tendon = spec.add_tendon(armature=m.tendon_armature[t])
-            for w in wraps:
-                tendon.wrap_joint(names[int(m.wrap_objid[w])], m.wrap_prm[w])
-    return spec.compile()
+    def dynamics_terms(self, q: Array, qd: Array) -> tuple[Array, Array, Array, Array]:
+        """``J``, ``J̇ q̇``, ``M`` and ``h`` from one pass of MJX's stages."""
+        d = _positions(self, q, qd)
+        M = _mass(self, d)
+        d = mjx.com_vel(self.model, d)
+        J, R = _jacobian(self, d)
+        out = (J, _jdot_qdot(self, d, J, R), M, _bias(self, d))
+        return tuple(x.astype(self.dtype) for x in out)  # type: ignore[return-value]
 
 
 def from_model(
@@ -304,7 +138,8 @@ def from_model(
     tau_max: Sequence[float] | np.ndarray,
     dtype: Any = None,
 ) -> MjcfArm:
-    """The controller's model of one arm from a model of the arm alone (:func:`arm_alone`).
+    """The controller's model of one arm from a model of the arm alone
+    (:func:`objimp_jax.mjcf_model.arm_alone`).
 
     Args:
         m_arm: the arm alone, with one site named ``"tool"``.
@@ -350,7 +185,7 @@ def from_model(
 
 
 # ----------------------------------------------------------------------------------------
-# Kinematics and dynamics (one arm, one instant)
+# MJX stages (one arm, one instant)
 
 
 def _raw(arm: MjcfArm, q: Array, qd: Array | None = None) -> Any:
@@ -366,35 +201,6 @@ def _positions(arm: MjcfArm, q: Array, qd: Array | None = None) -> Any:
     m = arm.model
     d = mjx.com_pos(m, mjx.kinematics(m, _raw(arm, q, qd)))
     return mjx.tendon(m, d) if m.ntendon else d
-
-
-def fk(arm: MjcfArm, q: Array) -> tuple[Array, Array]:
-    """Forward kinematics of the tool frame.
-
-    Args:
-        arm: the arm.
-        q: (n,) joint positions.
-
-    Returns:
-        ``R_world_tool`` (3, 3) and ``p_world_tool`` (3,).
-    """
-    d = mjx.kinematics(arm.model, _raw(arm, q))
-    return d.site_xmat[arm.tool_site].astype(arm.dtype), d.site_xpos[arm.tool_site].astype(arm.dtype)
-
-
-def link_poses(arm: MjcfArm, q: Array) -> tuple[Array, Array]:
-    """World poses of the links the joints move (the body of each joint), base outwards.
-
-    Args:
-        arm: the arm.
-        q: (n,) joint positions.
-
-    Returns:
-        ``R_world_link`` (n, 3, 3) and ``p_world_link`` (n, 3).
-    """
-    d = mjx.kinematics(arm.model, _raw(arm, q))
-    ids = np.asarray(arm.link_bodies)
-    return d.xmat[ids].astype(arm.dtype), d.xpos[ids].astype(arm.dtype)
 
 
 def _jacobian(arm: MjcfArm, d: Any) -> tuple[Array, Array]:
@@ -445,108 +251,3 @@ def _bias(arm: MjcfArm, d: Any) -> Array:
     if m.ntendon:
         d = mjx.tendon_bias(m, d)
     return d.qfrc_bias
-
-
-def body_jacobian(arm: MjcfArm, q: Array) -> Array:
-    """Body Jacobian of the tool frame: ``V_tool_body = J q̇``, rows ``[v; ω]`` in tool axes.
-
-    Args:
-        arm: the arm.
-        q: (n,) joint positions.
-
-    Returns:
-        J: (6, n), column j for joint j.
-    """
-    return _jacobian(arm, _positions(arm, q))[0].astype(arm.dtype)
-
-
-def jacobian_and_jdot_qdot(arm: MjcfArm, q: Array, qd: Array) -> tuple[Array, Array]:
-    """Body Jacobian and the velocity-product term ``J̇ q̇`` (tool frame), in one pass.
-
-    ``V̇_tool_body = J q̈ + J̇ q̇``.
-
-    Args:
-        arm: the arm.
-        q: (n,) joint positions.
-        qd: (n,) joint velocities.
-
-    Returns:
-        ``J`` (6, n) and ``jdot_qdot`` (6,).
-    """
-    d = mjx.com_vel(arm.model, _positions(arm, q, qd))
-    J, R = _jacobian(arm, d)
-    return J.astype(arm.dtype), _jdot_qdot(arm, d, J, R).astype(arm.dtype)
-
-
-def jdot_qdot(arm: MjcfArm, q: Array, qd: Array) -> Array:
-    """Velocity-product term ``J̇ q̇`` (6,) of the tool's body twist (``q̈ = 0``)."""
-    return jacobian_and_jdot_qdot(arm, q, qd)[1]
-
-
-def mass_matrix(arm: MjcfArm, q: Array) -> Array:
-    """Joint-space inertia ``M(q)`` (n, n), armature included (MuJoCo's ``mj_fullM``).
-
-    Args:
-        arm: the arm.
-        q: (n,) joint positions.
-
-    Returns:
-        (n, n) symmetric positive definite matrix.
-    """
-    return _mass(arm, _positions(arm, q)).astype(arm.dtype)
-
-
-def bias(arm: MjcfArm, q: Array, qd: Array) -> Array:
-    """Bias forces ``h(q, q̇)`` (n,): Coriolis, centrifugal and gravity (``qfrc_bias``).
-
-    Args:
-        arm: the arm.
-        q: (n,) joint positions.
-        qd: (n,) joint velocities.
-
-    Returns:
-        (n,) joint torques.
-    """
-    return _bias(arm, mjx.com_vel(arm.model, _positions(arm, q, qd))).astype(arm.dtype)
-
-
-def dynamics_terms(arm: MjcfArm, q: Array, qd: Array) -> tuple[Array, Array, Array, Array]:
-    """``J``, ``J̇ q̇``, ``M`` and ``h`` at ``(q, q̇)`` from one pass of MJX's stages.
-
-    Args:
-        arm: the arm.
-        q: (n,) joint positions.
-        qd: (n,) joint velocities.
-
-    Returns:
-        ``J`` (6, n), ``jdot_qdot`` (6,), ``M`` (n, n), ``h`` (n,), as the functions of
-        those names.
-    """
-    d = _positions(arm, q, qd)
-    M = _mass(arm, d)
-    d = mjx.com_vel(arm.model, d)
-    J, R = _jacobian(arm, d)
-    out = (J, _jdot_qdot(arm, d, J, R), M, _bias(arm, d))
-    return tuple(x.astype(arm.dtype) for x in out)  # type: ignore[return-value]
-
-
-def gravity(arm: MjcfArm, q: Array) -> Array:
-    """Gravity torques ``g(q)`` (n,): the joint torques that hold the arm still."""
-    return bias(arm, q, jnp.zeros(arm.n, arm.dtype))
-
-
-def rnea(arm: MjcfArm, q: Array, qd: Array, qdd: Array, g: bool = True) -> Array:
-    """Inverse dynamics ``τ = M(q) q̈ + h(q, q̇)`` (n,), friction excluded.
-
-    Args:
-        arm: the arm.
-        q, qd, qdd: (n,) joint positions, velocities and accelerations.
-        g: include gravity (static Python bool).
-
-    Returns:
-        (n,) joint torques.
-    """
-    if not g:
-        opt = arm.model.opt
-        arm = arm.replace(model=arm.model.replace(opt=opt.replace(gravity=jnp.zeros_like(opt.gravity))))
-    return mass_matrix(arm, q) @ jnp.asarray(qdd, arm.dtype) + bias(arm, q, qd)

@@ -20,20 +20,16 @@ import time
 from typing import Any
 
 from objimp_jax.errors import ObjimpError
-from objimp_jax.runtime import configure_jax
+from objimp_jax.runtime import configure_jax, set_precision
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     import pathlib
 
-    import jax
-    import jax.numpy as jnp
-
     from objimp_jax import outputs
     from objimp_jax.experiments import paper, reproduce
 
-    # float32 MJX needs x64 off (its step would promote to float64 and break the scan).
-    jax.config.update("jax_enable_x64", args.precision == "float64")
+    dtype = set_precision(args.precision)  # main restores the caller's mode
     names = [args.name] if args.name else list(paper.PAPER)
     for n in names:
         paper.get(n)  # refuse an unknown name before anything runs
@@ -64,7 +60,6 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if args.video and not args.name:
         raise ObjimpError("--video: name one experiment (objimp reproduce fig4 --video fig4.mp4)")
     _check_video(args)
-    dtype = jnp.float64 if args.precision == "float64" else jnp.float32
     all_pass = True
     for n in names:
         t0 = time.perf_counter()

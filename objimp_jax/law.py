@@ -33,12 +33,8 @@ Choices the paper leaves open (digest §6), made here and tested in ``tests/test
    on stiff contact it adds lag and destabilises the force loop.
 8. **A_Id** (eq. 12, non-rigid grasps only) damps the hands' free motion relative to the
    object: ``A_Id = −null_damping · (W_hᵀ V_h − Wᵀ V_o)``; ``N_S`` removes it wherever the
-   grasp constrains the motion, so it has no say along a frictionless contact's normal:
-   a commanded push through one once swung at 4–5 Hz with ``null_damping`` from 0 to
-   80 1/s alike, and with the internal-force PI on or off. The cause was the plant (the
-   frictionless contact's slider regularised MuJoCo's connect into a soft spring along
-   the normal; ``scenes/README.md``, ``objimp_jax.plant._check_slider_stiffness``), not
-   a choice of this law.
+   grasp constrains the motion, so it has no say along a frictionless contact's normal
+   (``docs/experiments.md``, "The squeeze through the frictionless contact").
 9. The command twist and acceleration are compared with the actual twist component by
    component, as in eq. 14 (the paper's small-error form).
 
@@ -185,25 +181,45 @@ def init_object_state(grasps: GraspSet, dtype=jnp.float32) -> ObjectState:
     )
 
 
-def ideal_inertia_matrix(g: Gains) -> Array:
+@pytree_dataclass
+class LawModel:
+    """What the object module knows besides its inputs: its gains and the controller's nominal models.
+
+    Attributes:
+      gains: the law's gains (``gains.variant`` is static: it picks the module at trace time;
+        with ``"per_world"`` the traced ``gains.variant_index`` picks it, through ``lax.switch``).
+      obj: the controller's nominal object (mass, inertia about O).
+      grasps: grasp set (grasp frames fixed on the object, nominal).
+      g_world: (3,) gravity in the world, m/s².
+      dt: () the module's period, s (integrates the internal-force PI).
+    """
+
+    gains: Gains
+    obj: ObjectParams
+    grasps: GraspSet
+    g_world: Array
+    dt: Array | float
+
+
+def ideal_inertia_matrix(gains: Gains) -> Array:
     """``I_od = diag(m I_3, I_d)`` (6, 6) of the target impedance, eq. 11."""
-    return objects.inertia_at_com(g.ideal_mass, g.ideal_inertia)
+    return objects.inertia_at_com(gains.ideal_mass, gains.ideal_inertia)
 
 
-def ideal_bias(g: Gains, V_pc: Array) -> Array:
+def ideal_bias(gains: Gains, V_pc: Array) -> Array:
     """``Q_od = [ω × m v; ω × I_d ω]`` (6,), eq. 11."""
     v, w = V_pc[:3], V_pc[3:]
-    return jnp.concatenate([jnp.cross(w, g.ideal_mass * v), jnp.cross(w, g.ideal_inertia @ w)])
+    return jnp.concatenate([jnp.cross(w, gains.ideal_mass * v), jnp.cross(w, gains.ideal_inertia @ w)])
 
 
-def impedance_force(g: Gains, V_pc: Array, delta: Array, cmd: Command) -> Array:
+def impedance_force(gains: Gains, V_pc: Array, delta: Array, cmd: Command) -> Array:
     """``F_imp = I_od V̇_cmd − K_v (V_pc − V_cmd) + K_p δ`` (6,), eq. 14 with the restoring sign."""
-    return ideal_inertia_matrix(g) @ cmd.A_d - g.kv * (V_pc - cmd.V_d) + g.kp * delta
+    return ideal_inertia_matrix(gains) @ cmd.A_d - gains.kv * (V_pc - cmd.V_d) + gains.kp * delta
 
 
-def ideal_acceleration(g: Gains, V_pc: Array, E_ext: Array, F_imp: Array) -> Array:
+def ideal_acceleration(gains: Gains, V_pc: Array, E_ext: Array, F_imp: Array) -> Array:
     """Eq. 11 solved: ``V̇_pc = I_od⁻¹ (E_ext + F_imp − Q_od)`` (6,)."""
-    return jnp.linalg.solve(ideal_inertia_matrix(g), E_ext + F_imp - ideal_bias(g, V_pc))
+    return jnp.linalg.solve(ideal_inertia_matrix(gains), E_ext + F_imp - ideal_bias(gains, V_pc))
 
 
 def grasp_wrist_poses(grasps: GraspSet, meas: Measurement) -> tuple[Array, Array]:
@@ -219,43 +235,33 @@ def grasp_wrist_poses(grasps: GraspSet, meas: Measurement) -> tuple[Array, Array
 
 
 def object_module(
-    g: Gains,
-    obj: ObjectParams,
-    grasps: GraspSet,
-    state: ObjectState,
-    meas: Measurement,
-    cmd: Command,
-    dt: Array | float,
-    g_world: Array,
+    model: LawModel, state: ObjectState, meas: Measurement, cmd: Command
 ) -> tuple[ObjectOutput, ObjectState]:
-    """One cycle of the object module: eq. 11–15, or the baseline named by ``g.variant``.
+    """One cycle of the object module: eq. 11–15, or the baseline named by ``model.gains.variant``.
 
     Args:
-      g: gains (``g.variant`` is static: it picks the module at trace time; with
-        ``"per_world"`` the traced ``g.variant_index`` picks it, through ``lax.switch``).
-      obj: the controller's nominal object (mass, inertia about O).
-      grasps: grasp set (grasp frames fixed on the object, nominal).
+      model: gains, nominal object and grasps, gravity and the module's period.
       state: the module's memory.
       meas: measurements.
       cmd: command at this instant.
-      dt: the module's period, s (integrates the internal-force PI).
-      g_world: (3,) gravity in the world, m/s².
 
     Returns:
       The cycle's outputs and the next state.
     """
-    if g.variant == VARIANT_PER_WORLD:
+    variant = model.gains.variant
+    if variant == VARIANT_PER_WORLD:
         branches = [
-            lambda g, *rest, v=v: object_module(g.replace(variant=v), *rest) for v in VARIANTS
+            lambda m, *rest, v=v: object_module(m.replace(gains=m.gains.replace(variant=v)), *rest) for v in VARIANTS
         ]  # fmt: skip
-        return jax.lax.switch(g.variant_index, branches, g, obj, grasps, state, meas, cmd, dt, g_world)
-    if g.variant == VARIANT_SYMMETRIC:
-        return _symmetric_module(g, obj, grasps, state, meas, cmd, dt, g_world)
-    if g.variant == VARIANT_MASTER_SLAVE:
-        return _master_slave_module(g, obj, grasps, state, meas, cmd, dt, g_world)
-    if g.variant == VARIANT_NO_DISTRIBUTION:
-        g, cmd = _without_distribution_and_contact_point(g, cmd)
-    return _impedance_module(g, obj, grasps, state, meas, cmd, dt, g_world)
+        return jax.lax.switch(model.gains.variant_index, branches, model, state, meas, cmd)
+    if variant == VARIANT_SYMMETRIC:
+        return _symmetric_module(model, state, meas, cmd)
+    if variant == VARIANT_MASTER_SLAVE:
+        return _master_slave_module(model, state, meas, cmd)
+    if variant == VARIANT_NO_DISTRIBUTION:
+        gains, cmd = _without_distribution_and_contact_point(model.gains, cmd)
+        model = model.replace(gains=gains)
+    return _impedance_module(model, state, meas, cmd)
 
 
 @pytree_dataclass
@@ -294,13 +300,74 @@ def _grasp_terms(grasps: GraspSet, meas: Measurement) -> _GraspTerms:
     )
 
 
-def _hand_accelerations(g: Gains, grasps: GraspSet, gt: _GraspTerms, meas: Measurement, Vdot_po_d: Array) -> Array:
+@pytree_dataclass
+class _CycleTerms:
+    """What every variant reads first: frame C at the measured pose and the grasp maps."""
+
+    r: Array  # (3,) C in the object frame
+    g_body: Array  # (3,) gravity, object axes
+    V_pc: Array  # (6,) body twist of C (eq. 8)
+    delta: Array  # (6,) pose error of C (eq. 13)
+    F_d_c: Array  # (6,) commanded environment wrench, C's body axes
+    Ad_oc: Array  # (6, 6) twists at O from twists at C
+    Ad_co_T: Array  # (6, 6) wrenches at O from wrenches at C
+    gt: _GraspTerms
+
+
+def _cycle_terms(model: LawModel, meas: Measurement, cmd: Command) -> _CycleTerms:
+    """Frame C (same orientation as the object, at ``r``; eq. 8): its twist, its pose error
+    (eq. 13), gravity and ``F_d`` in its body axes; the grasp maps (eq. 4, 6)."""
+    r = cmd.r_obj_contact
+    R_po, p_po = meas.R_world_obj, meas.p_world_obj
+    return _CycleTerms(
+        r=r,
+        g_body=objects.gravity_body(R_po, model.g_world),
+        V_pc=objects.twist_at_contact(r, meas.V_obj),
+        delta=se3.pose_error(R_po, p_po + R_po @ r, cmd.R_d, cmd.p_d),
+        F_d_c=se3.block_diag_rot(R_po).T @ cmd.F_d,
+        Ad_oc=objects.offset_adjoint(r),
+        Ad_co_T=se3.adjoint_inv(jnp.eye(3, dtype=r.dtype), r).T,
+        gt=_grasp_terms(model.grasps, meas),
+    )
+
+
+def _cycle_output(
+    terms: _CycleTerms,
+    *,
+    f: Array,
+    Vdot_wrist_d: Array,
+    Vdot_c_d: Array,
+    F_imp: Array,
+    F_ext_hat: Array,
+    F_net_d: Array,
+    f_int_meas: Array,
+    integral: Array,
+) -> tuple[ObjectOutput, ObjectState]:
+    """The cycle's outputs, with the wrist wrenches ``F_wd = W_h S f`` (eq. 15) of the grasp
+    components ``f``, and the next state (``acc_prev = Vdot_c_d``)."""
+    gt = terms.gt
+    out = ObjectOutput(
+        Vdot_wrist_d=Vdot_wrist_d,
+        F_wrist_d=(gt.Wh @ gt.S @ f).reshape(Vdot_wrist_d.shape),
+        Vdot_c_d=Vdot_c_d,
+        F_imp=F_imp,
+        delta=terms.delta,
+        F_ext_hat=F_ext_hat,
+        F_net_d=F_net_d,
+        f_meas=gt.f_meas,
+        f_int_meas=f_int_meas,
+    )
+    return out, ObjectState(int_integral=integral, acc_prev=Vdot_c_d, fext_filtered=F_ext_hat)
+
+
+def _hand_accelerations(model: LawModel, gt: _GraspTerms, meas: Measurement, Vdot_po_d: Array) -> Array:
     """Eq. 12: the wrist accelerations (k, 6) that move the object with ``V̇_po = Vdot_po_d``."""
+    grasps = model.grasps
     k, dtype = grasps.k, meas.V_obj.dtype
     S = gt.S
     V_h = meas.V_wrist.reshape(6 * k)
     Wh_T_Vh = gt.Wh.T @ V_h  # hands' twists at the grasp frames
-    A_Id = -g.null_damping * (Wh_T_Vh - _object_twist_at_grasps(grasps, meas.V_obj))
+    A_Id = -model.gains.null_damping * (Wh_T_Vh - _object_twist_at_grasps(grasps, meas.V_obj))
     N_S = jnp.eye(6 * k, dtype=dtype) - S @ S.T
     Whdot_T_Vh = _hand_map_rate_times_twist(grasps, gt.R_cw, gt.p_cw, meas)
     rhs = S @ (S.T @ (gt.W_full.T @ Vdot_po_d)) + N_S @ A_Id - Whdot_T_Vh
@@ -308,86 +375,78 @@ def _hand_accelerations(g: Gains, grasps: GraspSet, gt: _GraspTerms, meas: Measu
 
 
 def _internal_pi(
-    g: Gains, N: Array, f_meas: Array, f_int_d: Array, state: ObjectState, dt
+    model: LawModel, N: Array, f_meas: Array, f_int_d: Array, state: ObjectState
 ) -> tuple[Array, Array, Array]:
     """Internal-force PI (choice 6): returns the commanded internal components, the measured
     internal part and the clamped integral."""
+    gains = model.gains
     f_int_d = N @ f_int_d
     f_int_meas = N @ f_meas
     err = f_int_d - f_int_meas
-    integral = jnp.clip(state.int_integral + err * dt, -g.int_limit, g.int_limit)
-    return f_int_d + g.int_kp * err + g.int_ki * integral, f_int_meas, integral
+    integral = jnp.clip(state.int_integral + err * model.dt, -gains.int_limit, gains.int_limit)
+    return f_int_d + gains.int_kp * err + gains.int_ki * integral, f_int_meas, integral
 
 
-def _filtered(g: Gains, state: ObjectState, F_ext_raw: Array, dt) -> Array:
+def _distribute(
+    model: LawModel, gt: _GraspTerms, q_weights: Array, F_net_d: Array, f_int_d: Array, state: ObjectState
+) -> tuple[Array, Array, Array]:
+    """Load distribution and internal force (eq. 15, choices 5 and 6): the grasp components
+    ``f = W_S^{Q+} F_net + N f_int_cmd`` with ``Q = diag(q_weights)``; returns ``f``, the
+    measured internal part and the PI's clamped integral."""
+    N = null_projector(gt.W, q_weights)
+    f_int_cmd, f_int_meas, integral = _internal_pi(model, N, gt.f_meas, f_int_d, state)
+    return weighted_pinv(gt.W, q_weights) @ F_net_d + N @ f_int_cmd, f_int_meas, integral
+
+
+def _filtered(model: LawModel, state: ObjectState, F_ext_raw: Array) -> Array:
     """Optional first-order low-pass (fext_filter_tau = 0: the raw estimate, as in the paper)."""
-    alpha = dt / (g.fext_filter_tau + dt)
+    dt = model.dt
+    alpha = dt / (model.gains.fext_filter_tau + dt)
     return state.fext_filtered + alpha * (F_ext_raw - state.fext_filtered)
 
 
-def _external_force_estimate(g, obj, state, cmd, r, V_pc, g_body, F_meas_net, dt) -> tuple[Array, Array, Array]:
+def _external_force_estimate(
+    model: LawModel, state: ObjectState, cmd: Command, terms: _CycleTerms
+) -> tuple[Array, Array, Array]:
     """External-force estimate, eq. 9: ``F_ext = I_O a + Q_O − F`` at C, with ``a`` the
-    commanded or the last ideal acceleration (``g.fext_mode``), optionally low-passed.
+    commanded or the last ideal acceleration (``gains.fext_mode``), optionally low-passed.
     Returns ``(F_ext, I_O, Q_O)`` (the object's inertia and bias wrench at C)."""
-    I_O = objects.inertia_at_contact(obj, r)
-    Q_O = objects.bias_at_contact(obj, r, V_pc, g_body)
-    a_est = cmd.A_d if g.fext_mode == FEXT_COMMANDED else state.acc_prev
-    return _filtered(g, state, I_O @ a_est + Q_O - F_meas_net, dt), I_O, Q_O
+    I_O = objects.inertia_at_contact(model.obj, terms.r)
+    Q_O = objects.bias_at_contact(model.obj, terms.r, terms.V_pc, terms.g_body)
+    a_est = cmd.A_d if model.gains.fext_mode == FEXT_COMMANDED else state.acc_prev
+    return _filtered(model, state, I_O @ a_est + Q_O - terms.gt.F_meas_net), I_O, Q_O
 
 
-def _impedance_module(g, obj, grasps, state, meas, cmd, dt, g_world):
+def _impedance_module(model: LawModel, state: ObjectState, meas: Measurement, cmd: Command):
     """This paper's object module, eq. 11–15."""
-    k = grasps.k
-    r = cmd.r_obj_contact
-    R_po, p_po = meas.R_world_obj, meas.p_world_obj
-    g_body = objects.gravity_body(R_po, g_world)
-
-    # Frame C: same orientation as the object, at r (eq. 8).
-    V_pc = objects.twist_at_contact(r, meas.V_obj)
-    p_c = p_po + R_po @ r
-    delta = se3.pose_error(R_po, p_c, cmd.R_d, cmd.p_d)  # eq. 13
-    F_imp = impedance_force(g, V_pc, delta, cmd)  # eq. 14
-
-    gt = _grasp_terms(grasps, meas)
-
-    F_ext_hat, I_O, Q_O = _external_force_estimate(g, obj, state, cmd, r, V_pc, g_body, gt.F_meas_net, dt)
+    gains, t = model.gains, _cycle_terms(model, meas, cmd)
+    F_imp = impedance_force(gains, t.V_pc, t.delta, cmd)  # eq. 14
+    F_ext_hat, I_O, Q_O = _external_force_estimate(model, state, cmd, t)
 
     # Target impedance (11): E_ext = Ad_{g_oc}ᵀ F_ext − F_d (F_d taken to C's body axes).
-    Ad_oc = objects.offset_adjoint(r)
-    F_d_c = se3.block_diag_rot(R_po).T @ cmd.F_d
-    E_ext = Ad_oc.T @ F_ext_hat - F_d_c
-    Vdot_pc_d = ideal_acceleration(g, V_pc, E_ext, F_imp)
+    E_ext = t.Ad_oc.T @ F_ext_hat - t.F_d_c
+    Vdot_pc_d = ideal_acceleration(gains, t.V_pc, E_ext, F_imp)
 
     # Net wrench the hands must apply so the real object does that (eq. 15 braces).
     F_net_d = Q_O - F_ext_hat + I_O @ Vdot_pc_d
-
-    # Load distribution and internal force (eq. 15, choices 5 and 6).
-    N = null_projector(gt.W, g.q_weights)
-    f_int_cmd, f_int_meas, integral = _internal_pi(g, N, gt.f_meas, cmd.f_int_d, state, dt)
-    f = weighted_pinv(gt.W, g.q_weights) @ F_net_d + N @ f_int_cmd
-    F_wrist_d = (gt.Wh @ gt.S @ f).reshape(k, 6)
-
-    # Desired hand accelerations (eq. 12).
-    Vdot_wrist_d = _hand_accelerations(g, grasps, gt, meas, Ad_oc @ Vdot_pc_d)
-
-    out = ObjectOutput(
-        Vdot_wrist_d=Vdot_wrist_d,
-        F_wrist_d=F_wrist_d,
+    f, f_int_meas, integral = _distribute(model, t.gt, gains.q_weights, F_net_d, cmd.f_int_d, state)
+    return _cycle_output(
+        t,
+        f=f,
+        Vdot_wrist_d=_hand_accelerations(model, t.gt, meas, t.Ad_oc @ Vdot_pc_d),  # eq. 12
         Vdot_c_d=Vdot_pc_d,
         F_imp=F_imp,
-        delta=delta,
         F_ext_hat=F_ext_hat,
         F_net_d=F_net_d,
-        f_meas=gt.f_meas,
         f_int_meas=f_int_meas,
+        integral=integral,
     )
-    return out, ObjectState(int_integral=integral, acc_prev=Vdot_pc_d, fext_filtered=F_ext_hat)
 
 
 # ----------------------------------------------------------------------------- baselines
 
 
-def _without_distribution_and_contact_point(g: Gains, cmd: Command) -> tuple[Gains, Command]:
+def _without_distribution_and_contact_point(gains: Gains, cmd: Command) -> tuple[Gains, Command]:
     """``"no_distribution"`` (Schneider and Cannon style): the law with ``Q = I`` (a fixed
     equal split, no dynamic load distribution) and without the contact point: the impedance,
     the dynamics and the external-force estimate are all taken at the centre of mass.
@@ -404,7 +463,7 @@ def _without_distribution_and_contact_point(g: Gains, cmd: Command) -> tuple[Gai
         A_d=Ad_oc @ cmd.A_d,
         r_obj_contact=jnp.zeros_like(r),
     )
-    return g.replace(q_weights=jnp.ones_like(g.q_weights)), cmd_o
+    return gains.replace(q_weights=jnp.ones_like(gains.q_weights)), cmd_o
 
 
 def _gravity_wrench(obj: ObjectParams, g_body: Array) -> Array:
@@ -412,7 +471,7 @@ def _gravity_wrench(obj: ObjectParams, g_body: Array) -> Array:
     return jnp.concatenate([-obj.mass * g_body, jnp.zeros(3, g_body.dtype)])
 
 
-def _symmetric_module(g, obj, grasps, state, meas, cmd, dt, g_world):
+def _symmetric_module(model: LawModel, state: ObjectState, meas: Measurement, cmd: Command):
     """``"symmetric"`` (Uchiyama and Dauchez style): the hands follow the commanded object
     motion (eq. 12 with ``V̇_po = Ad_{g_oc} V̇_cmd``, no feedback in the accelerations) and
     push with a PD wrench on the pose error of C plus gravity compensation,
@@ -423,45 +482,33 @@ def _symmetric_module(g, obj, grasps, state, meas, cmd, dt, g_world):
     internal-force PI. No object inertia or Coriolis term anywhere; the external-force
     estimate (read by the task) is the static one, ``[−m g; 0] − W_SSH F_w``.
     """
-    k = grasps.k
-    r = cmd.r_obj_contact
-    R_po, p_po = meas.R_world_obj, meas.p_world_obj
-    g_body = objects.gravity_body(R_po, g_world)
-    V_pc = objects.twist_at_contact(r, meas.V_obj)
-    delta = se3.pose_error(R_po, p_po + R_po @ r, cmd.R_d, cmd.p_d)
-    F_pd = g.kp * delta + g.kv * (cmd.V_d - V_pc)  # at C, body axes
-    gt = _grasp_terms(grasps, meas)
-    F_grav = _gravity_wrench(obj, g_body)
-    F_ext_hat = _filtered(g, state, F_grav - gt.F_meas_net, dt)
-    F_d_c = se3.block_diag_rot(R_po).T @ cmd.F_d
-    Ad_co_T = se3.adjoint_inv(jnp.eye(3, dtype=r.dtype), r).T  # wrench at C -> at O
-    F_net_d = Ad_co_T @ (F_pd - F_d_c) + F_grav
-    ones = jnp.ones_like(g.q_weights)
-    N = null_projector(gt.W, ones)
-    f_int_cmd, f_int_meas, integral = _internal_pi(g, N, gt.f_meas, cmd.f_int_d, state, dt)
-    f = weighted_pinv(gt.W, ones) @ F_net_d + N @ f_int_cmd
-    Vdot_wrist_d = _hand_accelerations(g, grasps, gt, meas, objects.offset_adjoint(r) @ cmd.A_d)
-    out = ObjectOutput(
-        Vdot_wrist_d=Vdot_wrist_d,
-        F_wrist_d=(gt.Wh @ gt.S @ f).reshape(k, 6),
+    gains, t = model.gains, _cycle_terms(model, meas, cmd)
+    F_pd = gains.kp * t.delta + gains.kv * (cmd.V_d - t.V_pc)  # at C, body axes
+    F_grav = _gravity_wrench(model.obj, t.g_body)
+    F_ext_hat = _filtered(model, state, F_grav - t.gt.F_meas_net)
+    F_net_d = t.Ad_co_T @ (F_pd - t.F_d_c) + F_grav
+    ones = jnp.ones_like(gains.q_weights)
+    f, f_int_meas, integral = _distribute(model, t.gt, ones, F_net_d, cmd.f_int_d, state)
+    return _cycle_output(
+        t,
+        f=f,
+        Vdot_wrist_d=_hand_accelerations(model, t.gt, meas, t.Ad_oc @ cmd.A_d),
         Vdot_c_d=cmd.A_d,
         F_imp=F_pd,
-        delta=delta,
         F_ext_hat=F_ext_hat,
         F_net_d=F_net_d,
-        f_meas=gt.f_meas,
         f_int_meas=f_int_meas,
+        integral=integral,
     )
-    return out, ObjectState(int_integral=integral, acc_prev=cmd.A_d, fext_filtered=F_ext_hat)
 
 
 MASTER = 0  # the position-controlled arm of "master_slave"
 
 
-def master_gains(g: Gains) -> tuple[Array, Array]:
+def master_gains(gains: Gains) -> tuple[Array, Array]:
     """The master's wrist PD per unit mass, (6,) each: ``K_p / m_d`` (1/s², the law's
     bandwidth) and critical damping ``2 √(K_p / m_d)`` (1/s)."""
-    kp = g.kp / g.ideal_mass
+    kp = gains.kp / gains.ideal_mass
     return kp, 2.0 * jnp.sqrt(kp)
 
 
@@ -473,7 +520,7 @@ def master_wrist_target(grasps: GraspSet, gt_R_cw: Array, gt_p_cw: Array, cmd: C
     return se3.compose(R_pc, p_pc, gt_R_cw[MASTER], gt_p_cw[MASTER])
 
 
-def _master_slave_module(g, obj, grasps, state, meas, cmd, dt, g_world):
+def _master_slave_module(model: LawModel, state: ObjectState, meas: Measurement, cmd: Command):
     """``"master_slave"``: arm 0 (the master) is position-controlled along its share of the
     commanded object trajectory, the others (slaves) comply with a force loop.
 
@@ -491,47 +538,35 @@ def _master_slave_module(g, obj, grasps, state, meas, cmd, dt, g_world):
     * The external-force estimate (read by the task) is the law's eq. 9
       (:func:`_external_force_estimate`).
     """
-    k = grasps.k
-    r = cmd.r_obj_contact
-    R_po, p_po = meas.R_world_obj, meas.p_world_obj
-    g_body = objects.gravity_body(R_po, g_world)
-    V_pc = objects.twist_at_contact(r, meas.V_obj)
-    delta = se3.pose_error(R_po, p_po + R_po @ r, cmd.R_d, cmd.p_d)
-    gt = _grasp_terms(grasps, meas)
+    gains, grasps, t = model.gains, model.grasps, _cycle_terms(model, meas, cmd)
+    gt, k = t.gt, grasps.k
+    F_ext_hat = _external_force_estimate(model, state, cmd, t)[0]
 
-    F_ext_hat = _external_force_estimate(g, obj, state, cmd, r, V_pc, g_body, gt.F_meas_net, dt)[0]
-
-    Ad_oc = objects.offset_adjoint(r)
-    Vdot_ff = _hand_accelerations(g, grasps, gt, meas, Ad_oc @ cmd.A_d)
-    V_w_d = (gt.Wh_inv.T @ (gt.S @ (gt.S.T @ (gt.W_full.T @ (Ad_oc @ cmd.V_d))))).reshape(k, 6)
+    Vdot_ff = _hand_accelerations(model, gt, meas, t.Ad_oc @ cmd.A_d)
+    V_w_d = (gt.Wh_inv.T @ (gt.S @ (gt.S.T @ (gt.W_full.T @ (t.Ad_oc @ cmd.V_d))))).reshape(k, 6)
     R_w_d, p_w_d = master_wrist_target(grasps, gt.R_cw, gt.p_cw, cmd)
     delta_w = se3.pose_error(meas.R_world_wrist[MASTER], meas.p_world_wrist[MASTER], R_w_d, p_w_d)
-    kp_m, kv_m = master_gains(g)
+    kp_m, kv_m = master_gains(gains)
     Vdot_master = Vdot_ff[MASTER] + kp_m * delta_w + kv_m * (V_w_d[MASTER] - meas.V_wrist[MASTER])
-    Vdot_wrist_d = Vdot_ff.at[MASTER].set(Vdot_master)
 
-    F_d_c = se3.block_diag_rot(R_po).T @ cmd.F_d
-    Ad_co_T = se3.adjoint_inv(jnp.eye(3, dtype=r.dtype), r).T
-    F_load = _gravity_wrench(obj, g_body) - Ad_co_T @ F_d_c
-    ones = jnp.ones_like(g.q_weights)
+    F_load = _gravity_wrench(model.obj, t.g_body) - t.Ad_co_T @ t.F_d_c
+    ones = jnp.ones_like(gains.q_weights)
     f_share = weighted_pinv(gt.W, ones) @ F_load
     slave = jnp.asarray(grasps.arm_of_component != MASTER, gt.f_meas.dtype)
     err = slave * (f_share - gt.f_meas)
-    integral = jnp.clip(state.int_integral + err * dt, -g.int_limit, g.int_limit)
-    f = slave * (f_share + g.int_kp * err + g.int_ki * integral)
-    N = null_projector(gt.W, ones)
-    out = ObjectOutput(
-        Vdot_wrist_d=Vdot_wrist_d,
-        F_wrist_d=(gt.Wh @ gt.S @ f).reshape(k, 6),
+    integral = jnp.clip(state.int_integral + err * model.dt, -gains.int_limit, gains.int_limit)
+    f = slave * (f_share + gains.int_kp * err + gains.int_ki * integral)
+    return _cycle_output(
+        t,
+        f=f,
+        Vdot_wrist_d=Vdot_ff.at[MASTER].set(Vdot_master),
         Vdot_c_d=cmd.A_d,
-        F_imp=jnp.zeros(6, delta.dtype),
-        delta=delta,
+        F_imp=jnp.zeros(6, t.delta.dtype),
         F_ext_hat=F_ext_hat,
         F_net_d=gt.W @ f,
-        f_meas=gt.f_meas,
-        f_int_meas=N @ gt.f_meas,
+        f_int_meas=null_projector(gt.W, ones) @ gt.f_meas,
+        integral=integral,
     )
-    return out, ObjectState(int_integral=integral, acc_prev=cmd.A_d, fext_filtered=F_ext_hat)
 
 
 def _object_twist_at_grasps(grasps: GraspSet, V_obj: Array) -> Array:
@@ -574,19 +609,19 @@ class ArmOutput:
     saturated: Array
 
 
-def damped_pinv(J: Array, sigma_min: Array, g: Gains) -> Array:
+def damped_pinv(J: Array, sigma_min: Array, gains: Gains) -> Array:
     """Damped least-squares inverse ``Jᵀ (J Jᵀ + λ² I)⁻¹`` (6, 6) with a damping ramp.
 
     ``λ² = λ_max² (1 − (σ/σ_0)²)`` below ``σ_0 = sigma_threshold`` and 0 above
     (Nakamura and Hanafusa), so away from singularities the inverse is exact.
     """
-    ratio = sigma_min / g.sigma_threshold
-    lam2 = jnp.where(ratio < 1.0, g.dls_lambda**2 * (1.0 - ratio**2), 0.0)
+    ratio = sigma_min / gains.sigma_threshold
+    lam2 = jnp.where(ratio < 1.0, gains.dls_lambda**2 * (1.0 - ratio**2), 0.0)
     return J.T @ jnp.linalg.inv(J @ J.T + lam2 * jnp.eye(J.shape[0], dtype=J.dtype))
 
 
 def arm_module(
-    g: Gains,
+    gains: Gains,
     arm: arm_model.ArmModel,
     q: Array,
     qd: Array,
@@ -602,22 +637,22 @@ def arm_module(
     (eq. 16 has no friction term: the paper's arm model is ideal).
 
     Args:
-      g: gains (DLS settings).
+      gains: the law's gains (DLS settings).
       arm: the controller's nominal model of this arm (wrist = its tool frame).
       q, qd: (6,) joint positions and velocities.
       Vdot_wrist_d: (6,) desired body acceleration of the wrist frame.
       F_wrist_d: (6,) desired wrench of the hand on the object, wrist axes.
       friction_eps: rad/s, smoothing width of the Coulomb friction compensation.
     """
-    J, jdot_qdot, M, h = arm_model.dynamics_terms(arm, q, qd)
+    J, jdot_qdot, M, h = arm.dynamics_terms(q, qd)
     s_min = arm_model.min_singular_value(J)
-    qdd_d = damped_pinv(J, s_min, g) @ (Vdot_wrist_d - jdot_qdot)
+    qdd_d = damped_pinv(J, s_min, gains) @ (Vdot_wrist_d - jdot_qdot)
     tau = M @ qdd_d + h + J.T @ F_wrist_d + arm_model.friction(arm, qd, friction_eps)
     tau_c = jnp.clip(tau, -arm.tau_max, arm.tau_max)
     return ArmOutput(
         tau=tau_c,
         qdd_d=qdd_d,
         sigma_min=s_min,
-        near_singular=s_min < g.sigma_threshold,
+        near_singular=s_min < gains.sigma_threshold,
         saturated=jnp.any(jnp.abs(tau) > arm.tau_max),
     )

@@ -36,7 +36,7 @@ from jax import Array
 
 from objimp_jax import se3
 from objimp_jax.grasp import GraspSet
-from objimp_jax.rollout import Record, Rollout
+from objimp_jax.records import Record, Rollout
 
 
 @dataclasses.dataclass(frozen=True)

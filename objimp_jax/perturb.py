@@ -1,6 +1,6 @@
 """Plants that differ from the controller's nominal models: pure functions on the MJX model.
 
-The controller (:class:`objimp_jax.rollout.Controller`) keeps the scene's nominal object,
+The controller (:class:`objimp_jax.controller.Controller`) keeps the scene's nominal object,
 grasp and arm models; these functions return an MJX model whose *plant* differs: the
 object's mass, inertia and centre of mass, where and how each hand holds the object, the
 arm links' masses and inertias, the joints' viscous damping and Coulomb friction. Every
@@ -36,7 +36,6 @@ import mujoco
 import numpy as np
 from jax import Array
 
-from objimp_jax import arm as arm_model
 from objimp_jax import se3
 from objimp_jax._pytree import pytree_dataclass
 from objimp_jax.errors import ObjimpError
@@ -194,10 +193,10 @@ def scale_links(mx: Any, scene: Scene, factor: Array) -> Any:
 def scale_friction(mx: Any, scene: Scene, damping: Array, frictionloss: Array) -> Any:
     """The arm joints' viscous damping and Coulomb friction scaled per joint, (k, 6) each."""
     dofs = np.concatenate([a.dof_adr for a in scene.arms])
-    dt = mx.dof_damping.dtype
+    dtype = mx.dof_damping.dtype
     return mx.replace(
-        dof_damping=mx.dof_damping.at[dofs].multiply(damping.reshape(-1).astype(dt)),
-        dof_frictionloss=mx.dof_frictionloss.at[dofs].multiply(frictionloss.reshape(-1).astype(dt)),
+        dof_damping=mx.dof_damping.at[dofs].multiply(damping.reshape(-1).astype(dtype)),
+        dof_frictionloss=mx.dof_frictionloss.at[dofs].multiply(frictionloss.reshape(-1).astype(dtype)),
     )
 
 
@@ -237,26 +236,27 @@ def held_home(scene: Scene, qpos: Array, p: PlantPerturbation) -> Array:
     the tool pose with the arm's kinematics (the plant's, which no perturbation changes).
     Without grasp offsets it returns ``qpos`` itself."""
     h = _home_frames(scene)
-    dt = qpos.dtype
-    R_obj = jnp.asarray(h.R_obj, dt)
+    dtype = qpos.dtype
+    R_obj = jnp.asarray(h.R_obj, dtype)
     eqs = _grasp_eqs(scene)
     for i in range(scene.k):
         if eqs[i] is None:
             continue
         params = jax.tree_util.tree_map(
-            lambda x, i=i: jnp.asarray(x[i], dt) if jnp.issubdtype(x.dtype, jnp.floating) else x[i], scene.arm_params
+            lambda x, i=i: jnp.asarray(x[i], dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x[i],
+            scene.nominal.arms,
         )
-        q0 = jnp.asarray(h.q0[i], dt)
-        R0, p0 = arm_model.fk(params, q0)
-        c = jnp.asarray(h.hand_origin[i], dt)
-        dR = se3.so3_exp(R_obj @ p.grasp_rot[i].astype(dt))
-        p_d = c + R_obj @ p.grasp_pos[i].astype(dt) + dR @ (p0 - c)
+        q0 = jnp.asarray(h.q0[i], dtype)
+        R0, p0 = params.fk(q0)
+        c = jnp.asarray(h.hand_origin[i], dtype)
+        dR = se3.so3_exp(R_obj @ p.grasp_rot[i].astype(dtype))
+        p_d = c + R_obj @ p.grasp_pos[i].astype(dtype) + dR @ (p0 - c)
         R_d = dR @ R0
         q = q0
         for _ in range(NEWTON_STEPS):
-            R, pos = arm_model.fk(params, q)
+            R, pos = params.fk(q)
             e = jnp.concatenate([R.T @ (p_d - pos), se3.so3_log(R.T @ R_d)])
-            q = q + jnp.linalg.solve(arm_model.body_jacobian(params, q), e)
+            q = q + jnp.linalg.solve(params.body_jacobian(q), e)
         moved = jnp.any(p.grasp_pos[i] != 0) | jnp.any(p.grasp_rot[i] != 0)
         qpos = qpos.at[h.qpos_adr[i]].set(jnp.where(moved, q, qpos[h.qpos_adr[i]]))
     return qpos

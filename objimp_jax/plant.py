@@ -5,8 +5,8 @@ Scene conventions (see ``scenes/README.md``): each arm ``<prefix>`` has joints
 ``<prefix>j1..j6`` (the chain from its base to its sensor, in order), motors
 ``<prefix>m1..m6``, bodies ``<prefix>base`` and ``<prefix>link1..link6``, a wrist
 force/torque site ``<prefix>ft`` with sensors ``<prefix>ft_force`` and ``<prefix>ft_torque``;
-the object is the body ``bar`` on the free joint ``bar_free`` with a site ``grasp_<name>``
-per arm; a weld equality between the object and the arm makes a rigid
+the object is the one body on a free joint (any name; the shipped scenes call it ``bar``,
+the plate too), with a site ``grasp_<name>`` per arm; a weld equality between the object and the arm makes a rigid
 grasp, a connect equality a point contact with friction, and a connect equality between
 the arm and a slider (a body on the object with two slide joints, free in the contact
 plane) a frictionless point contact (equalities by body or by site). An optional scale
@@ -14,8 +14,8 @@ carries a force sensor ``scale_force``.
 
 All ids are resolved here, once, as Python ints and numpy arrays.
 
-The controller's nominal arm models (``Scene.arm_params``) are either the PUMA 560's DH
-model written by hand (:func:`objimp_jax.arm.puma560`) or MJX models of each arm alone
+The controller's nominal arm models (``Scene.nominal.arms``) are either the PUMA 560's DH
+model written by hand (:func:`objimp_jax.arm_dh.puma560`) or MJX models of each arm alone
 copied from the scene (:mod:`objimp_jax.arm_mjcf`); ``arm_model`` chooses ("auto": the DH
 model where it reproduces the scene's arm, the MJCF one elsewhere).
 """
@@ -23,6 +23,7 @@ model where it reproduces the scene's arm, the MJCF one elsewhere).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import os
 import pathlib
 from typing import Any
@@ -34,13 +35,11 @@ import numpy as np
 from jax import Array
 
 from objimp_jax import arm as arm_model
-from objimp_jax import arm_mjcf, grasp, se3
+from objimp_jax import arm_dh, arm_mjcf, grasp, mjcf_model, se3
 from objimp_jax._pytree import pytree_dataclass
 from objimp_jax.errors import ObjimpError
 from objimp_jax.objects import ObjectParams
 
-OBJECT_BODY = "bar"
-OBJECT_JOINT = "bar_free"
 SCALE_SENSOR = "scale_force"
 N_ARM_JOINTS = 6  # the arm module drives 6-joint arms (7 would need a null-space term)
 ARM_MODELS = ("auto", "dh", "mjcf")
@@ -61,9 +60,34 @@ class ArmIds:
     grasp_kind: str
 
 
-@dataclasses.dataclass(frozen=True)
+@pytree_dataclass
+class NominalModels:
+    """The controller's nominal models of a scene, built in JAX's default float of the
+    moment the scene was loaded; :func:`objimp_jax.controller.nominal_controller` casts them.
+
+    Attributes:
+      grasps: the nominal grasp set (grasp frames from the ``grasp_*`` sites).
+      obj: nominal object mass and inertia (from the model).
+      arms: nominal arm models, stacked over arms (leading axis k): ``arm_dh.ArmParams``
+        (the PUMA 560's DH model) or ``arm_mjcf.MjcfArm``.
+      g_world: (3,) gravity.
+    """
+
+    grasps: grasp.GraspSet
+    obj: ObjectParams
+    arms: arm_model.ArmModel
+    g_world: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
 class Scene:
-    """A scene resolved once: ids, nominal models and the home state.
+    """A scene resolved once: its static layout (ids, addresses, the home state) and the
+    controller's nominal models.
+
+    A scene is hashed and compared by its content, the name, the arm-model kind and the
+    MjModel's bytes, from which every other field is resolved, so it can be a static
+    argument of ``jax.jit``; a function that takes it so reads its layout and the static
+    fields of ``nominal.grasps`` only, and takes ``nominal``'s arrays as traced arguments.
 
     Attributes:
       name: scene name.
@@ -71,15 +95,11 @@ class Scene:
       arms: per-arm addresses, in order.
       obj_qpos_adr, obj_dof_adr: addresses of the object's free joint.
       obj_body: body id of the object.
-      grasps: the nominal grasp set (grasp frames from the ``grasp_*`` sites).
-      obj_params: nominal object mass and inertia (from the model).
-      arm_params: nominal arm models, stacked over arms (leading axis k), JAX's default
-        float: ``arm.ArmParams`` (the PUMA 560's DH model) or ``arm.MjcfArm``.
       home_qpos, home_qvel: the home keyframe.
       scale_adr: sensordata address of the scale's force sensor, or -1.
-      g_world: (3,) gravity.
       dt: physics time step, s.
-      arm_model: which controller arm model ``arm_params`` holds, "dh" or "mjcf".
+      nominal: the controller's nominal models (a pytree).
+      arm_model: which controller arm model ``nominal.arms`` holds, "dh" or "mjcf".
     """
 
     name: str
@@ -88,15 +108,24 @@ class Scene:
     obj_qpos_adr: int
     obj_dof_adr: int
     obj_body: int
-    grasps: grasp.GraspSet
-    obj_params: ObjectParams
-    arm_params: arm_model.ArmModel
     home_qpos: np.ndarray
     home_qvel: np.ndarray
     scale_adr: int
-    g_world: np.ndarray
     dt: float
+    nominal: NominalModels
     arm_model: str = "dh"
+    key: tuple = dataclasses.field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        buf = np.zeros(mujoco.mj_sizeModel(self.model), np.uint8)
+        mujoco.mj_saveModel(self.model, None, buf)
+        object.__setattr__(self, "key", (self.name, self.arm_model, hashlib.sha256(buf).hexdigest()))
+
+    def __hash__(self) -> int:
+        return hash(self.key)
+
+    def __eq__(self, other: object) -> bool:
+        return self is other or (isinstance(other, Scene) and self.key == other.key)
 
     @property
     def k(self) -> int:
@@ -166,9 +195,9 @@ def _check_slider_stiffness(m: mujoco.MjModel, d: mujoco.MjData, e: int, n_world
     invweight0(body2))``, the bodies' mean inverse inertia at ``qpos0``, not by the
     constraint's own mobility. A nearly massless slider has a huge inverse inertia along its
     slides, so ``R`` dwarfs the mobility along the normal ``A = n̂ᵀ J M⁻¹ Jᵀ n̂`` and the
-    connect becomes a soft, barely damped spring along it (the shipped slider without its
-    armature: R/A = 460, 370 N/m, about 4 Hz with arm c). An armature on the slide joints
-    gives the sliding motion an inertia (and nothing else), which brings ``R`` down.
+    connect becomes a soft, barely damped spring along it (``scenes/README.md`` gives the
+    shipped slider's numbers). An armature on the slide joints gives the sliding motion an
+    inertia (and nothing else), which brings ``R`` down.
     Checked at the home keyframe (``d``, after ``mj_forward``).
     """
     (b1, p1), (b2, p2) = _eq_anchors(m, d, e)
@@ -249,12 +278,13 @@ def _grasp_kind(m: mujoco.MjModel, obj_body: int, arm_root: int, T_w_obj: np.nda
     raise ObjimpError("scene has an arm with no weld or connect equality to the object")
 
 
-def load_scene(name: str, coulomb_scale: float = 1.0, arm_model: str = "auto") -> Scene:
+def load_scene(name: str, coulomb_scale: float = 0.0, arm_model: str = "auto") -> Scene:
     """Load a shipped scene by name and resolve everything static about it.
 
     ``coulomb_scale`` scales the arms' Coulomb friction (MuJoCo ``frictionloss``) of the
-    plant, and with it the controller's nominal friction model; 1 keeps the toolbox's
-    values, 0 leaves viscous friction only. ``arm_model`` chooses the controller's arm
+    plant, and with it the controller's nominal friction model: 0 (the default, as every
+    experiment of ``objimp_jax.experiments.paper`` runs) leaves viscous friction only, 1
+    keeps the toolbox's values. ``arm_model`` chooses the controller's arm
     model: "dh" (the PUMA 560's hand-written DH model; refused for other arms), "mjcf"
     (MJX on a copy of each arm from the scene) or "auto" (DH where it reproduces the arm).
 
@@ -268,7 +298,7 @@ def load_scene(name: str, coulomb_scale: float = 1.0, arm_model: str = "auto") -
 
 
 def load_scene_file(
-    path: str | os.PathLike, coulomb_scale: float = 1.0, arm_model: str = "auto", name: str | None = None
+    path: str | os.PathLike, coulomb_scale: float = 0.0, arm_model: str = "auto", name: str | None = None
 ) -> Scene:
     """:func:`load_scene` for an MJCF file of one's own (e.g. one written by
     :func:`objimp_jax.scenes.builder.write_scene`), by path; ``name`` defaults to its stem.
@@ -300,7 +330,7 @@ def _tau_max(m: mujoco.MjModel, actuators: list[int]) -> np.ndarray:
     return np.asarray(out)
 
 
-def _puma560_model(m: mujoco.MjModel, d_home: mujoco.MjData, prefix: str) -> arm_model.ArmParams | None:
+def _puma560_model(m: mujoco.MjModel, d_home: mujoco.MjData, prefix: str) -> arm_dh.ArmParams | None:
     """The PUMA 560 DH model of arm ``prefix`` placed as in the scene (base and sensor
     frames from ``d_home``), or None where the arm is not the PUMA 560: its links' masses,
     or its sensor frame at two joint states, differ from the DH model's."""
@@ -311,7 +341,7 @@ def _puma560_model(m: mujoco.MjModel, d_home: mujoco.MjData, prefix: str) -> arm
         return None
     T_w_base, T_w_l6 = (_pose(d_home.xpos[b], d_home.xmat[b]) for b in ids)
     T_w_ft = _pose(d_home.site_xpos[ft], d_home.site_xmat[ft])
-    dh = arm_model.puma560(T_world_base=T_w_base, T_link6_tool=np.linalg.inv(T_w_l6) @ T_w_ft)
+    dh = arm_dh.puma560(T_world_base=T_w_base, T_link6_tool=np.linalg.inv(T_w_l6) @ T_w_ft)
     if not np.allclose(m.body_mass[links[1:]], np.asarray(dh.m[1:]), rtol=1e-6) or m.body_mass[links[0]] > 1e-2:
         return None
     qadr = [m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{prefix}j{j}")] for j in range(1, 7)]
@@ -319,7 +349,7 @@ def _puma560_model(m: mujoco.MjModel, d_home: mujoco.MjData, prefix: str) -> arm
     for q in (np.zeros(6), np.array([0.3, -0.4, 0.5, -0.6, 0.7, -0.8])):
         d.qpos[qadr] = q
         mujoco.mj_kinematics(m, d)
-        R, p = (np.asarray(x) for x in arm_model.fk(dh, jnp.asarray(q)))
+        R, p = (np.asarray(x) for x in dh.fk(jnp.asarray(q)))
         # An identity check (float32 where x64 is off), not a precision one.
         if np.abs(R - d.site_xmat[ft].reshape(3, 3)).max() > 1e-5 or np.abs(p - d.site_xpos[ft]).max() > 1e-5:
             return None
@@ -348,11 +378,19 @@ def _nominal_arms(
             params.append(dh[i].replace(viscous=visc, coulomb_pos=fl, coulomb_neg=-fl))
         else:
             base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{a.prefix}base")
-            m_arm = arm_mjcf.arm_alone(m, base, a.ft_site)
+            m_arm = mjcf_model.arm_alone(m, base, a.ft_site)
             params.append(arm_mjcf.from_model(m_arm, _tau_max(m, list(a.actuators))))
     if len({jax.tree_util.tree_structure(p) for p in params}) > 1:
         raise ObjimpError("the scene's arms differ in structure: the controller's arm models must stack over arms")
     return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *params), "dh" if use_dh else "mjcf"
+
+
+def _object_joint(name: str, m: mujoco.MjModel) -> int:
+    """The id of the scene's one free joint: the object's (the arms are fixed to the world)."""
+    free = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+    if len(free) != 1:
+        raise ObjimpError(f"scene {name!r} has {len(free)} free joints; it needs exactly one, the object's")
+    return free[0]
 
 
 def scene_from_model(name: str, m: mujoco.MjModel, arm_model: str = "auto") -> Scene:
@@ -361,8 +399,9 @@ def scene_from_model(name: str, m: mujoco.MjModel, arm_model: str = "auto") -> S
     prefixes = _arm_prefixes(m)
     if len(prefixes) < 2:
         raise ObjimpError(f"scene {name!r} has {len(prefixes)} arm(s); the coordination law needs at least 2")
-    obj_body = _id(m, mujoco.mjtObj.mjOBJ_BODY, OBJECT_BODY)
-    obj_jnt = _id(m, mujoco.mjtObj.mjOBJ_JOINT, OBJECT_JOINT)
+    obj_jnt = _object_joint(name, m)
+    obj_body = int(m.jnt_bodyid[obj_jnt])
+    obj_name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, obj_body)
     if np.abs(m.body_ipos[obj_body]).max() > 1e-9 or np.abs(m.body_iquat[obj_body] - [1, 0, 0, 0]).max() > 1e-9:
         raise ObjimpError("the object's body frame must be at its centre of mass, along its principal axes")
     key = _id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
@@ -375,7 +414,7 @@ def scene_from_model(name: str, m: mujoco.MjModel, arm_model: str = "auto") -> S
     for prefix in prefixes:
         ft = _id(m, mujoco.mjtObj.mjOBJ_SITE, f"{prefix}ft")
         base = _id(m, mujoco.mjtObj.mjOBJ_BODY, f"{prefix}base")
-        chain = arm_mjcf.chain_joints(m, base, ft)
+        chain = mjcf_model.chain_joints(m, base, ft)
         if len(chain) != N_ARM_JOINTS:
             raise ObjimpError(
                 f"arm {prefix.rstrip('_') or 'arm'!r} has {len(chain)} joints; the arm module drives {N_ARM_JOINTS}"
@@ -387,7 +426,7 @@ def scene_from_model(name: str, m: mujoco.MjModel, arm_model: str = "auto") -> S
         gname = f"grasp_{prefix.rstrip('_')}" if prefix else "grasp"
         gsite = _id(m, mujoco.mjtObj.mjOBJ_SITE, gname)
         if int(m.site_bodyid[gsite]) != obj_body:
-            raise ObjimpError(f"site {gname!r} must be on the object body {OBJECT_BODY!r}")
+            raise ObjimpError(f"site {gname!r} must be on the object body {obj_name!r}")
         fs = _id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{prefix}ft_force")
         ts = _id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{prefix}ft_torque")
         kind, normal_obj = _grasp_kind(m, obj_body, base, T_w_obj, d)
@@ -423,14 +462,13 @@ def scene_from_model(name: str, m: mujoco.MjModel, arm_model: str = "auto") -> S
         obj_qpos_adr=int(m.jnt_qposadr[obj_jnt]),
         obj_dof_adr=int(m.jnt_dofadr[obj_jnt]),
         obj_body=obj_body,
-        grasps=grasps,
-        obj_params=obj,
-        arm_params=arm_params,
         home_qpos=d.qpos.copy(),
         home_qvel=d.qvel.copy(),
         scale_adr=int(m.sensor_adr[scale_id]) if scale_id >= 0 else -1,
-        g_world=np.asarray(m.opt.gravity, dtype=float).copy(),
         dt=float(m.opt.timestep),
+        nominal=NominalModels(
+            grasps=grasps, obj=obj, arms=arm_params, g_world=np.asarray(m.opt.gravity, dtype=float).copy()
+        ),
         arm_model=arm_kind,
     )
 
@@ -517,6 +555,14 @@ def scale_object(mx: Any, scene: Scene, factor: Array) -> Any:
     return mx.replace(
         body_mass=mx.body_mass.at[b].multiply(factor), body_inertia=mx.body_inertia.at[b].multiply(factor)
     )
+
+
+def home_data(scene: Scene) -> mujoco.MjData:
+    """C-engine data at the home keyframe with derived quantities (sensors) computed."""
+    d = mujoco.MjData(scene.model)
+    d.qpos[:], d.qvel[:] = scene.home_qpos, scene.home_qvel
+    mujoco.mj_forward(scene.model, d)
+    return d
 
 
 def actuator_order(scene: Scene) -> np.ndarray:

@@ -1,7 +1,6 @@
 """Compiled programs paid once: the same run again skips both tracing and XLA.
 
-A closed-loop rollout costs tens of seconds to trace and compile (on a 2-core CPU a
-figure-4 rollout traces in about 8 s and compiles in about 30 s). Two caches, both in the
+A closed-loop rollout costs tens of seconds to trace and compile. Two caches, both in the
 user's cache folder (``$OBJIMP_CACHE_DIR``, else ``$XDG_CACHE_HOME/objimp-jax``, else
 ``~/.cache/objimp-jax``; ``OBJIMP_CACHE=off`` turns both off):
 
@@ -15,6 +14,9 @@ user's cache folder (``$OBJIMP_CACHE_DIR``, else ``$XDG_CACHE_HOME/objimp-jax``,
   beside the export; one that does not match its program is refused and traced again.
 * ``xla/``: JAX's persistent compilation cache, which skips XLA's compile of a program it
   has seen (keyed by JAX on the program and the device).
+
+Both hold code that runs as the user: a folder that another user owns or may write to is
+not used (the cache is off, with a warning; :func:`unsafe_reason`).
 
 A program is also kept for the rest of the process: a second request for the same key (a
 job run again from Python, the next command of a script, a test) calls the executable it
@@ -35,7 +37,6 @@ import importlib.util
 import json
 import os
 import pathlib
-import pickle
 import sys
 import time
 import warnings
@@ -46,10 +47,10 @@ from objimp_jax import outputs
 
 OFF_VALUES = ("0", "off", "false", "no")
 # XLA options of a cheap compile, for short runs: no backend optimisation, no expensive LLVM
-# passes, XLA's older CPU emitters (an MJX rollout of fig4 compiles in 15.4 s against 22.6 s
-# with XLA's defaults on a 2-core CPU, and runs slower). ``objimp tune``'s ``compile =
-# "fast"``, ``objimp bench --quick`` and the tests' XLA_FLAGS (:func:`xla_flags`) use them;
-# programs of MJCF arm models keep the options they need (objimp_jax.arm_mjcf).
+# passes, XLA's older CPU emitters (faster to compile, slower to run: tests/README.md).
+# ``objimp tune``'s ``compile = "fast"``, ``objimp bench --quick`` and the tests' XLA_FLAGS
+# (:func:`xla_flags`) use them;
+# programs of MJCF arm models keep the options they need (objimp_jax.xla_options).
 FAST_COMPILER_OPTIONS: dict[str, Any] = {
     "xla_backend_optimization_level": 0,
     "xla_llvm_disable_expensive_passes": True,
@@ -65,13 +66,43 @@ def xla_flags(options: dict[str, Any]) -> str:
 
 
 def cache_dir() -> pathlib.Path | None:
-    """The cache folder, or ``None`` where ``OBJIMP_CACHE`` turns caching off."""
+    """The cache folder, or ``None`` where ``OBJIMP_CACHE`` turns caching off or where the
+    folder is not safe to run programs from (:func:`unsafe_reason`: then with a warning)."""
     if os.environ.get("OBJIMP_CACHE", "").strip().lower() in OFF_VALUES:
         return None
     if os.environ.get("OBJIMP_CACHE_DIR"):
-        return pathlib.Path(os.environ["OBJIMP_CACHE_DIR"]).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return pathlib.Path(base) / "objimp-jax"
+        d = pathlib.Path(os.environ["OBJIMP_CACHE_DIR"]).expanduser()
+    else:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        d = pathlib.Path(base) / "objimp-jax"
+    why = unsafe_reason(d)
+    if why is not None:
+        _warn_once(f"program cache off: {why}")
+        return None
+    return d
+
+
+def unsafe_reason(d: pathlib.Path) -> str | None:
+    """Why the cache folder ``d`` must not be used, or ``None``: the cached programs and XLA
+    executables run as the user, so the folder and its ``programs/`` and ``xla/`` folders
+    must belong to the user and be writable by no one else (a folder not made yet is fine)."""
+    if not hasattr(os, "getuid"):  # pragma: no cover - no POSIX ownership to check
+        return None
+    for f in (d, d / "programs", d / "xla"):
+        try:
+            st = f.stat()
+        except FileNotFoundError:
+            continue
+        if st.st_uid != os.getuid():
+            return f"{f} belongs to another user"
+        if st.st_mode & 0o022:
+            return f"{f} is writable by other users (chmod go-w it, or set OBJIMP_CACHE_DIR)"
+    return None
+
+
+@functools.cache
+def _warn_once(message: str) -> None:
+    warnings.warn(message, stacklevel=3)
 
 
 def enable_xla_cache() -> pathlib.Path | None:
@@ -183,13 +214,41 @@ def _spread_over_devices(leaves: list[Any]) -> bool:
     return False
 
 
+def structure_bytes(tree: Any) -> bytes:
+    """A canonical byte form of a pytree structure (a ``PyTreeDef``), static fields
+    included (numpy arrays by dtype, shape and content), for hashing into keys."""
+    import numpy as np
+
+    def enc(x: Any) -> bytes:
+        if isinstance(x, np.ndarray | np.generic):
+            a = np.ascontiguousarray(x)
+            return b"A" + f"{a.dtype.str}{a.shape}".encode() + a.tobytes()
+        if hasattr(x, "array") and isinstance(x.array, np.ndarray):  # MJX's hashable array wrapper
+            return enc(x.array)
+        if isinstance(x, tuple | list):
+            return b"(" + b",".join(enc(v) for v in x) + b")"
+        if isinstance(x, dict):
+            return b"{" + b",".join(enc(k) + b":" + enc(v) for k, v in x.items()) + b"}"
+        return f"{type(x).__module__}.{type(x).__qualname__}:{x!r}".encode()
+
+    def walk(t: Any) -> bytes:
+        node = t.node_data()
+        if node is None:
+            return b"*"
+        typ, aux = node
+        children = b"".join(walk(c) for c in t.children())
+        return f"<{typ.__module__}.{typ.__qualname__}".encode() + enc(aux) + b"[" + children + b"]>"
+
+    return walk(tree)
+
+
 def program_key(name: str, in_tree: Any, leaves: list[Any], key_parts: dict[str, Any], options: Any) -> str:
     """The cache key of a program (see the module docstring)."""
     import numpy as np
 
     h = hashlib.sha256()
     h.update(name.encode())
-    h.update(pickle.dumps(in_tree))  # hashed only: the cache never loads a pickle
+    h.update(structure_bytes(in_tree))
     avals = [(tuple(np.shape(x)), str(getattr(x, "dtype", type(x).__name__))) for x in leaves]
     h.update(json.dumps([avals, key_parts, environment(), options], sort_keys=True, default=str).encode())
     return h.hexdigest()[:32]
@@ -212,14 +271,14 @@ def compile_program(
       key_parts: JSON-able facts the program depends on beyond its arguments' structure and
         shapes (the experiment, horizon, solver ...).
       compiler_options: XLA options of ``Lowered.compile`` (with those an MJCF arm model
-        needs where ``args`` hold one: :data:`objimp_jax.arm_mjcf.COMPILER_OPTIONS`).
+        needs where ``args`` hold one: :data:`objimp_jax.xla_options.COMPILER_OPTIONS`).
     """
     import jax
     import numpy as np
 
-    from objimp_jax import arm_mjcf
+    from objimp_jax import xla_options
 
-    compiler_options = arm_mjcf.compiler_options(args, compiler_options)
+    compiler_options = xla_options.compiler_options(args, compiler_options)
     leaves, in_tree = jax.tree_util.tree_flatten(args)
     root = cache_dir()
     if root is None or _spread_over_devices(leaves):

@@ -81,7 +81,7 @@ class Trajectory:
 
 
 def trajectory_of(scene: str, records: Any, experiment: str = "") -> Trajectory:
-    """The :class:`Trajectory` of one world's records (a :class:`objimp_jax.rollout.Record`)."""
+    """The :class:`Trajectory` of one world's records (a :class:`objimp_jax.records.Record`)."""
     return Trajectory(scene, **{f: np.asarray(getattr(records, f), float) for f in FIELDS}, experiment=experiment)
 
 

@@ -3,15 +3,51 @@
 The command line and every job call :func:`configure_jax` first: the CPU scheduler flag,
 x64 available, full-precision float32 matrix products, the device asked for, (across
 hosts) JAX's multi-process runtime, and MJX imported quietly (:mod:`objimp_jax.backends`).
+A run's float width is set here too, and only here: :func:`set_precision` and the
+:func:`precision` context.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
+from collections.abc import Iterator
+from typing import Any
 
 from objimp_jax.errors import ObjimpError
 
 DEVICES = ("cpu", "gpu")
+PRECISIONS = ("float32", "float64")
+
+
+def set_precision(name: str) -> Any:
+    """Switch JAX's x64 mode for a run in ``name`` ("float32" or "float64") and return its
+    float dtype. MJX in float32 needs x64 off (with it on, parts of the step promote to
+    float64); arrays made afterwards take the mode's default width.
+
+    Raises:
+      ObjimpError: another name.
+    """
+    if name not in PRECISIONS:
+        raise ObjimpError(f"unknown precision {name!r}; known: {', '.join(PRECISIONS)}")
+    import jax
+    import jax.numpy as jnp
+
+    jax.config.update("jax_enable_x64", name == "float64")
+    return jnp.float64 if name == "float64" else jnp.float32
+
+
+@contextlib.contextmanager
+def precision(name: str) -> Iterator[Any]:
+    """Run the block in ``name`` (:func:`set_precision`), yielding its float dtype; the
+    previous x64 mode is restored on the way out."""
+    import jax
+
+    previous = jax.config.jax_enable_x64
+    try:
+        yield set_precision(name)
+    finally:
+        jax.config.update("jax_enable_x64", previous)
 
 
 def configure_jax(
@@ -45,11 +81,10 @@ def configure_jax(
 
     if device == "cpu":  # also where JAX was imported before this call (its backends not yet started)
         jax.config.update("jax_platforms", "cpu")
-    jax.config.update("jax_enable_x64", True)
+    set_precision("float64")  # x64 available: a run picks its own width (precision)
     # float32 matrix products at full precision: on recent GPUs XLA's default runs them in
-    # TF32 (a 10-bit mantissa), too coarse for the constraint solver and the law: a float32
-    # Monte Carlo of fig4 run on an H100 without this setting read internal forces of
-    # ~100 N, where the CPU reads ~1 N for worlds of the same distribution.
+    # TF32 (a 10-bit mantissa), too coarse for the constraint solver and the law
+    # (docs/experiments.md, "Full-precision float32 matrix products on the GPU").
     # JAX_DEFAULT_MATMUL_PRECISION, when set, wins.
     if not os.environ.get("JAX_DEFAULT_MATMUL_PRECISION"):
         jax.config.update("jax_default_matmul_precision", "highest")

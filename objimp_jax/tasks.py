@@ -1,13 +1,16 @@
 """Tasks: what the object is commanded to do, as a pure function of time and of what the
 controller has seen (the contact switch of experiment 2 depends on the force estimate).
 
-Every task has ``init_state()`` and ``command(state, t, obs) -> (Command, state)``, where
-``obs`` is a :class:`TaskObservation` of the current cycle. :class:`FreeMotion` is
+Every task follows :class:`Task`: ``init_state()``, ``command(state, t, obs) -> (Command,
+state)``, where ``obs`` is a :class:`TaskObservation` of the current cycle, and
+``in_contact(state)``. :class:`FreeMotion` is
 experiment 1, :class:`ContactTask` experiment 2, :class:`SlidingContactTask` experiment 2
 with the contact point C moving along the object while pressing.
 """
 
 from __future__ import annotations
+
+from typing import Any, Protocol
 
 import jax.numpy as jnp
 from jax import Array
@@ -34,15 +37,26 @@ class TaskObservation:
     F_ext_world: Array
 
 
+class Task(Protocol):
+    """What the closed loop asks of a task (a pytree: its arrays may be traced)."""
+
+    def init_state(self) -> Any:
+        """The task's state before the first object tick."""
+
+    def command(self, state: Any, t: Array, obs: TaskObservation) -> tuple[Command, Any]:
+        """The object's command at time ``t`` and the task's next state."""
+
+    def in_contact(self, state: Any) -> Array:
+        """() bool: whether the task has switched to its contact phase."""
+
+
 def internal_command(f_int_d: Array, ramp: Array, t: Array) -> Array:
     """The commanded internal grasp components at ``t``: ``f_int_d`` (d,) built up from zero
     at t = 0 over ``ramp`` s (quintic), or held from t = 0 on where ``ramp`` is 0.
 
     A squeeze is built up, not stepped: MuJoCo's equalities are soft at zero violation
     (impedance 0.99), so at the first instant a stepped constraint force is only partly
-    there, most for the frictionless contact's connect (its regularisation is 0.12 of its
-    mobility along the normal, scenes/README.md): a 3.3 N push stepped at t = 0 reads 2.0 N
-    on the first tick.
+    there, most for the frictionless contact's connect (``docs/experiments.md``).
     """
     on = ramp > 0
     return jnp.where(on, quintic(t / jnp.where(on, ramp, 1.0)), 1.0) * f_int_d
@@ -75,6 +89,11 @@ class FreeMotion:
         zero = jnp.zeros(6, V.dtype)
         f_int = internal_command(self.f_int_d, self.f_int_ramp, t)
         return Command(R_d=R, p_d=p, V_d=V, A_d=A, F_d=zero, f_int_d=f_int, r_obj_contact=self.r_obj_contact), state
+
+    def in_contact(self, state: Array) -> Array:
+        """Never: free motion has no contact phase."""
+        del state
+        return jnp.zeros((), bool)
 
 
 @pytree_dataclass
@@ -125,13 +144,17 @@ class ContactTask:
     f_int_ramp: Array
 
     def init_state(self) -> ContactState:
-        dt = self.force.dtype
+        dtype = self.force.dtype
         return ContactState(
             in_contact=jnp.zeros((), bool),
-            t_contact=jnp.asarray(jnp.inf, dt),
-            p_latch=jnp.zeros(3, dt),
-            R_latch=jnp.eye(3, dtype=dt),
+            t_contact=jnp.asarray(jnp.inf, dtype),
+            p_latch=jnp.zeros(3, dtype),
+            R_latch=jnp.eye(3, dtype=dtype),
         )
+
+    def in_contact(self, state: ContactState) -> Array:
+        """Whether the contact has been detected (and the force command latched)."""
+        return state.in_contact
 
     def command(self, state: ContactState, t: Array, obs: TaskObservation) -> tuple[Command, ContactState]:
         R, p, V, A = pose_twist_accel(self.profile, t)
@@ -209,6 +232,10 @@ class SlidingContactTask:
         s, ds, dds = _quintic_rates(u)
         D = self.slide_distance * self.slide_dir
         return s * D, ds * D / self.slide_duration, dds * D / self.slide_duration**2
+
+    def in_contact(self, state: ContactState) -> Array:
+        """Whether the contact has been detected (and the force command latched)."""
+        return state.in_contact
 
     def command(self, state: ContactState, t: Array, obs: TaskObservation) -> tuple[Command, ContactState]:
         # The slide starts slide_delay after detection, so the state before this cycle's

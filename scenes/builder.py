@@ -36,8 +36,8 @@ from collections.abc import Mapping, Sequence
 import mujoco
 import numpy as np
 
-from objimp_jax.arm_mjcf import TOOL_SITE, arm_alone, chain_joints
 from objimp_jax.errors import ObjimpError
+from objimp_jax.mjcf_model import TOOL_SITE, arm_alone, chain_joints
 
 __all__ = [
     "GRASP_TYPES",
@@ -269,7 +269,7 @@ def solve_home(
     Joint limits are respected (each step is projected into the ranges).
 
     Args:
-      model: the arm alone (:func:`objimp_jax.arm_mjcf.arm_alone`; qpos = its joints,
+      model: the arm alone (:func:`objimp_jax.mjcf_model.arm_alone`; qpos = its joints,
         base outwards).
       site: the site to place (the sensor frame).
       T_target: (4, 4) target pose of the site in the model's world frame.

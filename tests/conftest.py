@@ -9,7 +9,7 @@
   expensive LLVM passes, XLA's older CPU emitters, which compile an MJX rollout in three
   quarters of the time), as ``objimp tune``'s ``compile = "fast"`` does: the tests' runs
   are short, their compiles are not (programs of MJCF arm models keep XLA's default
-  level: :data:`objimp_jax.arm_mjcf.COMPILER_OPTIONS`). The golden values of ``tests/golden.json`` were
+  level: :data:`objimp_jax.xla_options.COMPILER_OPTIONS`). The golden values of ``tests/golden.json`` were
   measured with them, and their tolerances cover the difference from XLA's defaults
   (``tests/README.md``). ``OBJIMP_TEST_XLA=default`` compiles with XLA's defaults instead.
 * JAX is configured as the command line configures it (:func:`objimp_jax.runtime.configure_jax`:
@@ -17,7 +17,7 @@
   matrix products), so that a test calling ``cli.main`` changes no global setting (and no
   compiled program's cache key) for the tests after it.
 * float64 is on so that gradient and golden-value checks run in double precision;
-  float32 paths are exercised explicitly (``experiments.batched.precision``).
+  float32 paths are exercised explicitly (``objimp_jax.runtime.precision``).
 """
 
 import importlib.util

@@ -1,10 +1,13 @@
-"""Tests of ``objimp_jax.arm`` against Corke's toolbox and against its own identities.
+"""Tests of the PUMA 560's DH model (``objimp_jax.arm_dh``) and of ``objimp_jax.arm`` against
+Corke's toolbox and against their own identities; both arm models implement ``arm.ArmModel``.
 
 Everything runs in float64 (x64 is switched on for this module only and restored after),
 except the float32 checks, which build float32 parameters explicitly.
 """
 
 from __future__ import annotations
+
+import inspect
 
 import jax
 import jax.numpy as jnp
@@ -13,7 +16,9 @@ import pytest
 import roboticstoolbox as rtb
 from spatialmath import SE3
 
-from objimp_jax import arm
+from objimp_jax import arm, arm_dh
+from objimp_jax.arm_dh import ArmParams
+from objimp_jax.arm_mjcf import MjcfArm
 from objimp_jax.errors import ObjimpError
 
 TOL_TOOLBOX = 1e-9  # agreement with the toolbox in float64
@@ -45,7 +50,7 @@ def robot_nf(robot):
 
 @pytest.fixture(scope="module")
 def params(_x64):
-    return arm.puma560(dtype=jnp.float64)
+    return arm_dh.puma560(dtype=jnp.float64)
 
 
 def _pose(rpy, xyz) -> np.ndarray:
@@ -64,23 +69,23 @@ def T_link6_tool() -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def params_bt(_x64, T_world_base, T_link6_tool):
-    return arm.puma560(T_world_base, T_link6_tool, dtype=jnp.float64)
+    return arm_dh.puma560(T_world_base, T_link6_tool, dtype=jnp.float64)
 
 
 @pytest.fixture(scope="module")
 def jitted():
     """Jitted entry points, shared so each compiles once per dtype."""
     return dict(
-        fk=jax.jit(arm.fk),
-        J=jax.jit(arm.body_jacobian),
-        JJd=jax.jit(arm.jacobian_and_jdot_qdot),
-        M=jax.jit(arm.mass_matrix),
-        h=jax.jit(arm.bias),
-        g=jax.jit(arm.gravity),
-        rnea=jax.jit(arm.rnea, static_argnames="g"),
+        fk=jax.jit(ArmParams.fk),
+        J=jax.jit(ArmParams.body_jacobian),
+        JJd=jax.jit(ArmParams.jacobian_and_jdot_qdot),
+        M=jax.jit(ArmParams.mass_matrix),
+        h=jax.jit(ArmParams.bias),
+        g=jax.jit(ArmParams.gravity),
+        rnea=jax.jit(ArmParams.rnea, static_argnames="g"),
         friction=jax.jit(arm.friction),
-        link_poses=jax.jit(arm.link_poses),
-        jdot=jax.jit(arm.jdot_qdot),
+        link_poses=jax.jit(ArmParams.link_poses),
+        jdot=jax.jit(ArmParams.jdot_qdot),
         min_sv=jax.jit(arm.min_singular_value),
         manip=jax.jit(arm.manipulability),
         out=jax.jit(_model_outputs),
@@ -220,7 +225,7 @@ def test_body_jacobian_matches_finite_differences_of_fk(params_bt, jitted, i):
     np.testing.assert_allclose(jitted["J"](params_bt, q), J_fd, atol=TOL_FD)
 
 
-_fk_jacfwd = jax.jit(jax.jacfwd(arm.fk, argnums=1))
+_fk_jacfwd = jax.jit(jax.jacfwd(ArmParams.fk, argnums=1))
 
 
 @pytest.mark.parametrize("i", [0, 1, 2, 3])
@@ -271,7 +276,7 @@ def test_gravity_is_gradient_of_potential_energy(params_bt, jitted):
     @jax.jit
     @jax.grad
     def potential_gradient(q):
-        R, p = arm.link_poses(params_bt, q)
+        R, p = params_bt.link_poses(q)
         p_com = p + jnp.einsum("jab,jb->ja", R, params_bt.r)
         return -jnp.sum(params_bt.m * (p_com @ params_bt.g_world))
 
@@ -293,7 +298,7 @@ def test_mass_matrix_symmetric_positive_definite(params, jitted, i):
 
 @jax.jit
 def _mass_matrix_rate(params, q, qd):
-    return jax.jvp(lambda q_: arm.mass_matrix(params, q_), (q,), (qd,))[1]
+    return jax.jvp(lambda q_: params.mass_matrix(q_), (q,), (qd,))[1]
 
 
 @pytest.mark.parametrize("i", [0, 1, 2, 3])
@@ -349,10 +354,10 @@ def test_min_singular_value_gradient_finite_at_singularity(params):
     q_sing = jnp.asarray([0.1, 0.5, -1.0, 0.3, 0.0, 0.2])
 
     def sigma(q):
-        return arm.min_singular_value(arm.body_jacobian(params, q))
+        return arm.min_singular_value(params.body_jacobian(q))
 
     def manip(q):
-        return arm.manipulability(arm.body_jacobian(params, q))
+        return arm.manipulability(params.body_jacobian(q))
 
     sigma_and_grad = jax.jit(jax.value_and_grad(sigma))
     value, g = sigma_and_grad(q_sing)
@@ -375,15 +380,15 @@ def test_gradients_finite_at_zero_configuration(params):
 
     # (M and fk hold no square roots or divisions; the singular-value path has its own test.)
     def scalar(q, qd):
-        J, jd = arm.jacobian_and_jdot_qdot(params, q, qd)
-        return jnp.sum(arm.bias(params, q, qd)) + jnp.sum(J) + jnp.sum(jd) + jnp.sum(arm.friction(params, qd, 1e-2))
+        J, jd = params.jacobian_and_jdot_qdot(q, qd)
+        return jnp.sum(params.bias(q, qd)) + jnp.sum(J) + jnp.sum(jd) + jnp.sum(arm.friction(params, qd, 1e-2))
 
     gq, gqd = jax.jit(jax.grad(scalar, argnums=(0, 1)))(z, z)
     assert np.all(np.isfinite(gq)) and np.all(np.isfinite(gqd))
 
     # Gradients with respect to the nominal parameters (identification, tuning).
     def wrt_params(p):
-        return jnp.sum(arm.rnea(p, Q_SAMPLES[0], QD_SAMPLES[0], QDD_SAMPLES[0]))
+        return jnp.sum(p.rnea(Q_SAMPLES[0], QD_SAMPLES[0], QDD_SAMPLES[0]))
 
     g_params = jax.jit(jax.grad(wrt_params))(params)
     assert all(np.all(np.isfinite(x)) for x in jax.tree_util.tree_leaves(g_params))
@@ -394,22 +399,22 @@ def test_gradients_finite_at_zero_configuration(params):
 
 
 def _model_outputs(params, q, qd):
-    J, jd = arm.jacobian_and_jdot_qdot(params, q, qd)
-    R, p = arm.fk(params, q)
+    J, jd = params.jacobian_and_jdot_qdot(q, qd)
+    R, p = params.fk(q)
     return dict(
         R=R,
         p=p,
         J=J,
         jd=jd,
-        M=arm.mass_matrix(params, q),
-        h=arm.bias(params, q, qd),
-        g=arm.gravity(params, q),
+        M=params.mass_matrix(q),
+        h=params.bias(q, qd),
+        g=params.gravity(q),
         f=arm.friction(params, qd, 1e-2),
     )
 
 
 def test_float32_path_agrees_with_float64(params_bt, jitted, T_world_base, T_link6_tool):
-    p32 = arm.puma560(T_world_base, T_link6_tool, dtype=jnp.float32)
+    p32 = arm_dh.puma560(T_world_base, T_link6_tool, dtype=jnp.float32)
     assert all(x.dtype == jnp.float32 for x in jax.tree_util.tree_leaves(p32))
     f = jitted["out"]
     for i in range(4):
@@ -428,8 +433,8 @@ def test_float32_path_agrees_with_float64(params_bt, jitted, T_world_base, T_lin
 def test_strict_promotion_and_rank_rules(params_bt):
     def everything(params, q, qd, qdd):
         out = _model_outputs(params, q, qd)
-        out["tau"] = arm.rnea(params, q, qd, qdd)
-        out["links"] = arm.link_poses(params, q)
+        out["tau"] = params.rnea(q, qd, qdd)
+        out["links"] = params.link_poses(q)
         out["sigma"] = arm.min_singular_value(out["J"], length_scale=0.4)
         out["manip"] = arm.manipulability(out["J"])
         return out
@@ -453,7 +458,7 @@ def test_vmap_over_params(params_bt, jitted):
     # Different nominal arms (e.g. per-arm bases, perturbed masses) batch over params too.
     stacked = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), params_bt, params_bt)
     stacked = stacked.replace(m=stacked.m.at[1].multiply(1.1))
-    M = jax.jit(jax.vmap(arm.mass_matrix, in_axes=(0, None)))(stacked, Q_SAMPLES[2])
+    M = jax.jit(jax.vmap(ArmParams.mass_matrix, in_axes=(0, None)))(stacked, Q_SAMPLES[2])
     np.testing.assert_allclose(M[0], jitted["M"](params_bt, Q_SAMPLES[2]), atol=1e-14)
     p2 = params_bt.replace(m=params_bt.m * 1.1)
     np.testing.assert_allclose(M[1], jitted["M"](p2, Q_SAMPLES[2]), atol=1e-14)
@@ -464,7 +469,7 @@ def test_second_call_does_not_recompile(params_bt):
 
     def counted(params, q, qd):
         traces.append(None)  # runs only while tracing
-        return arm.bias(params, q, qd)
+        return params.bias(q, qd)
 
     f = jax.jit(counted)
     f(params_bt, Q_SAMPLES[0], QD_SAMPLES[0])
@@ -491,6 +496,24 @@ def test_puma560_torque_limits_and_values(params):
 )
 def test_puma560_rejects_bad_transforms(bad):
     with pytest.raises(ObjimpError):
-        arm.puma560(T_world_base=bad)
+        arm_dh.puma560(T_world_base=bad)
     with pytest.raises(ObjimpError):
-        arm.puma560(T_link6_tool=bad)
+        arm_dh.puma560(T_link6_tool=bad)
+
+
+# ----------------------------------------------------------------------------------------
+# The interface
+
+
+def _parameters(fn) -> list[tuple[str, object, object]]:
+    return [(p.name, p.kind, p.default) for p in inspect.signature(fn).parameters.values()]
+
+
+@pytest.mark.parametrize("model", [ArmParams, MjcfArm])
+def test_both_models_implement_every_method_of_the_interface(params, model):
+    """Every method of ``arm.ArmModel`` exists on both models with its parameters and defaults."""
+    methods = [k for k, v in vars(arm.ArmModel).items() if inspect.isfunction(v) and not k.startswith("_")]
+    assert "dynamics_terms" in methods and "rnea" in methods
+    for name in methods:
+        assert _parameters(getattr(model, name)) == _parameters(getattr(arm.ArmModel, name)), name
+    assert isinstance(params, arm.ArmModel)

@@ -1,4 +1,5 @@
-"""objimp_jax.arm_mjcf: the controller's arm model computed by MJX from an MJCF, checked
+"""objimp_jax.arm_mjcf: the controller's arm model computed by MJX from an MJCF (and the
+model surgery of objimp_jax.mjcf_model and the XLA options of objimp_jax.xla_options), checked
 against the hand-written PUMA 560 DH model, MuJoCo's C engine and its own identities.
 
 On the PUMA scenes the MJCF copy of an arm holds the flange and the sensor body (1e-7 kg
@@ -16,11 +17,13 @@ import mujoco
 import numpy as np
 import pytest
 
-from objimp_jax import arm, arm_mjcf, law, metrics, rollout
-from objimp_jax.arm_mjcf import jit as mjcf_jit  # XLA's level for MJCF arm models
+from objimp_jax import arm, arm_mjcf, c_loop, controller, law, metrics, mjcf_model, xla_options
+from objimp_jax.arm_dh import ArmParams
+from objimp_jax.arm_mjcf import MjcfArm
 from objimp_jax.errors import ObjimpError
 from objimp_jax.experiments import paper
 from objimp_jax.plant import load_scene
+from objimp_jax.xla_options import jit as mjcf_jit  # XLA's level for MJCF arm models
 
 TOL = 1e-9  # float64 agreement (relative to each quantity's largest entry, or 1)
 N_CONFIGS = 12
@@ -33,10 +36,10 @@ pytestmark = pytest.mark.usefixtures("_x64")  # conftest.py
 @pytest.fixture(scope="module")
 def puma(_x64):
     """The dual PUMA scene with each model: (MJCF scene, DH scene)."""
-    return load_scene("dual_bar", arm_model="mjcf"), load_scene("dual_bar", arm_model="dh")
+    return tuple(load_scene("dual_bar", coulomb_scale=1.0, arm_model=k) for k in ("mjcf", "dh"))
 
 
-def lumped_dh(scene_dh, scene_mjcf) -> arm.ArmParams:
+def lumped_dh(scene_dh, scene_mjcf) -> ArmParams:
     """The scene's DH models with the flange and sensor bodies lumped into link 6 (the DH
     frame 6 is the MJCF body ``link6``): then they describe the MJCF arm exactly."""
     m = scene_mjcf.model
@@ -44,7 +47,7 @@ def lumped_dh(scene_dh, scene_mjcf) -> arm.ArmParams:
     mujoco.mj_kinematics(m, d)
     out = []
     for i, a in enumerate(scene_dh.arms):
-        p = jax.tree_util.tree_map(lambda x, i=i: x[i], scene_dh.arm_params)
+        p = jax.tree_util.tree_map(lambda x, i=i: x[i], scene_dh.nominal.arms)
         ids = [m.body(f"{a.prefix}{b}").id for b in ("link6", "flange", "ft_sensor")]
         R6, p6 = d.xmat[ids[0]].reshape(3, 3), d.xpos[ids[0]]
         mass = m.body_mass[ids]
@@ -74,8 +77,8 @@ def states():
 
 
 def _terms(a, q, qd):
-    J, jd, M, h = arm.dynamics_terms(a, q, qd)
-    R, p = arm.fk(a, q)
+    J, jd, M, h = a.dynamics_terms(q, qd)
+    R, p = a.fk(q)
     return dict(J=J, jd=jd, M=M, h=h, R=R, p=p)
 
 
@@ -93,9 +96,9 @@ def puma_terms(puma, states):
     mj, dh = puma
     q, qd, _ = states
     return dict(
-        mjcf=TERMS(mj.arm_params, q, qd),
+        mjcf=TERMS(mj.nominal.arms, q, qd),
         dh_lumped=TERMS(lumped_dh(dh, mj), q, qd),
-        dh=TERMS(dh.arm_params, q, qd),
+        dh=TERMS(dh.nominal.arms, q, qd),
     )
 
 
@@ -135,7 +138,7 @@ SMALL = """
 @pytest.fixture(scope="module")
 def small():
     m = mujoco.MjModel.from_xml_string(SMALL)
-    m_arm = arm_mjcf.arm_alone(m, m.body("base").id, m.site("ft").id)
+    m_arm = mjcf_model.arm_alone(m, m.body("base").id, m.site("ft").id)
     return m, m_arm, arm_mjcf.from_model(m_arm, [5.0, 4.0, 3.0], dtype=jnp.float64)
 
 
@@ -149,20 +152,20 @@ def test_every_function_is_the_c_engines_on_a_small_arm(small):
     q, qd, qdd = rng.uniform(-1, 1, 3), rng.normal(size=3), rng.normal(size=3)
 
     def f(a, q, qd, qdd):
-        J, jd = arm.jacobian_and_jdot_qdot(a, q, qd)
+        J, jd = a.jacobian_and_jdot_qdot(q, qd)
         return dict(
-            fk=arm.fk(a, q),
-            J=arm.body_jacobian(a, q),
+            fk=a.fk(q),
+            J=a.body_jacobian(q),
             J2=J,
             jd=jd,
-            jd2=arm.jdot_qdot(a, q, qd),
-            M=arm.mass_matrix(a, q),
-            h=arm.bias(a, q, qd),
-            g=arm.gravity(a, q),
-            tau=arm.rnea(a, q, qd, qdd),
-            tau_no_g=arm.rnea(a, q, qd, qdd, g=False),
-            links=arm.link_poses(a, q),
-            terms=arm.dynamics_terms(a, q, qd),
+            jd2=a.jdot_qdot(q, qd),
+            M=a.mass_matrix(q),
+            h=a.bias(q, qd),
+            g=a.gravity(q),
+            tau=a.rnea(q, qd, qdd),
+            tau_no_g=a.rnea(q, qd, qdd, g=False),
+            links=a.link_poses(q),
+            terms=a.dynamics_terms(q, qd),
         )
 
     out = jax.tree_util.tree_map(np.asarray, mjcf_jit(f)(a, jnp.asarray(q), jnp.asarray(qd), jnp.asarray(qdd)))
@@ -208,11 +211,11 @@ def test_a_float32_model_computes_in_float32(small):
     close to the float64 one."""
     _, m_arm, a64 = small
     q, qd = np.array([0.3, -0.4, 0.05]), np.array([0.5, -1.0, 0.2])
-    ref = [np.asarray(x) for x in mjcf_jit(arm.dynamics_terms)(a64, jnp.asarray(q), jnp.asarray(qd))]
+    ref = [np.asarray(x) for x in mjcf_jit(MjcfArm.dynamics_terms)(a64, jnp.asarray(q), jnp.asarray(qd))]
     jax.config.update("jax_enable_x64", False)
     try:
         a32 = arm_mjcf.from_model(m_arm, [5.0, 4.0, 3.0], dtype=jnp.float32)
-        out = mjcf_jit(arm.dynamics_terms)(a32, jnp.asarray(q, jnp.float32), jnp.asarray(qd, jnp.float32))
+        out = mjcf_jit(MjcfArm.dynamics_terms)(a32, jnp.asarray(q, jnp.float32), jnp.asarray(qd, jnp.float32))
         assert all(x.dtype == jnp.float32 for x in out)
         out = [np.asarray(x) for x in out]
     finally:
@@ -224,23 +227,23 @@ def test_a_float32_model_computes_in_float32(small):
 def test_the_copy_holds_the_arm_only_with_its_tendon_armature(puma):
     scene = puma[0]
     m = scene.model
-    m_arm = arm_mjcf.arm_alone(m, m.body("left_base").id, scene.arms[0].ft_site)
+    m_arm = mjcf_model.arm_alone(m, m.body("left_base").id, scene.arms[0].ft_site)
     assert m_arm.nq == m_arm.nv == m_arm.njnt == 6 and m_arm.ngeom == m_arm.nu == m_arm.neq == 0
     assert m_arm.ntendon == 1 and m_arm.tendon_armature[0] == 0.008
     np.testing.assert_allclose(m_arm.body_mass.sum(), m.body_mass[m.body_rootid == m.body("left_base").id].sum())
     np.testing.assert_array_equal(m_arm.jnt_range, m.jnt_range[:6])
-    a = _one(scene.arm_params, 0)
+    a = _one(scene.nominal.arms, 0)
     np.testing.assert_array_equal(np.asarray(a.viscous), m.dof_damping[:6])
     np.testing.assert_array_equal(np.asarray(a.coulomb_pos), m.dof_frictionloss[:6])
     np.testing.assert_array_equal(np.asarray(a.coulomb_neg), -m.dof_frictionloss[:6])
     np.testing.assert_array_equal(np.asarray(a.q_min), m.jnt_range[:6, 0])
     qd = jnp.linspace(-1.0, 1.0, 6)
-    dh = _one(puma[1].arm_params, 0)
+    dh = _one(puma[1].nominal.arms, 0)
     np.testing.assert_allclose(arm.friction(a, qd), arm.friction(dh, qd), rtol=1e-12)
     # A base placed elsewhere carries the tool frame with it.
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], [1.0, 2.0, 3.0]
-    moved = arm_mjcf.arm_alone(m, m.body("left_base").id, scene.arms[0].ft_site, T_world_base=T)
+    moved = mjcf_model.arm_alone(m, m.body("left_base").id, scene.arms[0].ft_site, T_world_base=T)
     d_scene, d_moved = mujoco.MjData(m), mujoco.MjData(moved)
     mujoco.mj_kinematics(m, d_scene)
     mujoco.mj_kinematics(moved, d_moved)
@@ -249,8 +252,8 @@ def test_the_copy_holds_the_arm_only_with_its_tendon_armature(puma):
     p_tool_in_base = R_b.T @ (d_scene.site_xpos[ft] - d_scene.xpos[base])
     np.testing.assert_allclose(d_moved.site_xpos[0], T[:3, :3] @ p_tool_in_base + T[:3, 3], atol=1e-12)
     # Like arms give like structures: they stack over arms.
-    assert jax.tree_util.tree_structure(_one(scene.arm_params, 0)) == jax.tree_util.tree_structure(
-        _one(scene.arm_params, 1)
+    assert jax.tree_util.tree_structure(_one(scene.nominal.arms, 0)) == jax.tree_util.tree_structure(
+        _one(scene.nominal.arms, 1)
     )
 
 
@@ -265,11 +268,11 @@ def test_the_law_runs_on_either_model_without_recompiling(puma, states):
     V = jnp.asarray(np.random.default_rng(1).normal(size=(2, 6)))
     F = jnp.asarray(np.random.default_rng(2).normal(size=(2, 6)))
     qs = jnp.stack([q[0], q[1]])
-    out_mj = f(gains, mj.arm_params, qs, qd[:2], V, F)
+    out_mj = f(gains, mj.nominal.arms, qs, qd[:2], V, F)
     out_dh = f(gains, lumped_dh(dh, mj), qs, qd[:2], V, F)
     assert _rel(out_mj.tau, out_dh.tau) < TOL
     size = f._cache_size()
-    f(gains, mj.arm_params, qs + 0.01, qd[:2], V, F)
+    f(gains, mj.nominal.arms, qs + 0.01, qd[:2], V, F)
     assert f._cache_size() == size
 
 
@@ -286,30 +289,30 @@ def test_chain_joints_refuses_what_is_not_one_serial_arm():
         f'<body name="b"><joint name="side" axis="0 1 0"/>{LINK}</body></body>'
     )
     with pytest.raises(ObjimpError, match=r"joint 'side' of the arm is not on the chain to its sensor site"):
-        arm_mjcf.chain_joints(branch, branch.body("base").id, branch.site("tool").id)
+        mjcf_model.chain_joints(branch, branch.body("base").id, branch.site("tool").id)
     ball = _model(f'<body name="base"><body><joint name="j1" type="ball"/>{LINK}<site name="tool"/></body></body>')
     with pytest.raises(ObjimpError, match=r"joint 'j1' of the arm is neither a hinge nor a slide"):
-        arm_mjcf.chain_joints(ball, ball.body("base").id, ball.site("tool").id)
+        mjcf_model.chain_joints(ball, ball.body("base").id, ball.site("tool").id)
     loose = _model(
         f'<body name="base"><freejoint/>{LINK}<body><joint axis="0 1 0"/>{LINK}<site name="tool"/></body></body>'
     )
     with pytest.raises(ObjimpError, match=r"the arm's base 'base' is not fixed in the world"):
-        arm_mjcf.chain_joints(loose, loose.body("base").id, loose.site("tool").id)
+        mjcf_model.chain_joints(loose, loose.body("base").id, loose.site("tool").id)
     two = _model(f'<body name="base"><body>{LINK}</body></body><body name="other"><site name="tool"/></body>')
     with pytest.raises(ObjimpError, match=r"site 'tool' is not on the arm under body 'base'"):
-        arm_mjcf.chain_joints(two, two.body("base").id, two.site("tool").id)
+        mjcf_model.chain_joints(two, two.body("base").id, two.site("tool").id)
     ok = _model(
         f'<body name="base"><body><joint name="a" axis="0 1 0"/>{LINK}'
         f'<body pos="0 0 0.1"><joint name="b" axis="1 0 0"/>{LINK}<site name="tool"/></body></body></body>'
     )
-    assert arm_mjcf.chain_joints(ok, ok.body("base").id, ok.site("tool").id) == [0, 1]
+    assert mjcf_model.chain_joints(ok, ok.body("base").id, ok.site("tool").id) == [0, 1]
 
 
 def test_from_model_refuses_a_model_without_a_tool_or_with_bad_limits():
     m = _model(f'<body name="base"><body><joint axis="0 1 0"/>{LINK}<site name="ft"/></body></body>')
     with pytest.raises(ObjimpError, match=r"the arm model has no site 'tool'"):
         arm_mjcf.from_model(m, [1.0])
-    m_arm = arm_mjcf.arm_alone(m, m.body("base").id, m.site("ft").id)
+    m_arm = mjcf_model.arm_alone(m, m.body("base").id, m.site("ft").id)
     with pytest.raises(ObjimpError, match=r"tau_max must be 1 positive torques"):
         arm_mjcf.from_model(m_arm, [1.0, 2.0])
     with pytest.raises(ObjimpError, match=r"tau_max must be 1 positive torques"):
@@ -327,9 +330,9 @@ SHORT = dataclasses.replace(
 def _run(scene):
     timing = paper.timing_for(SHORT)
     n_windows = round(SHORT.duration / (timing.arm_every * scene.dt))
-    ctrl = rollout.nominal_controller(scene, paper.make_gains(SHORT, scene, dtype=jnp.float64), timing, jnp.float64)
-    out = rollout.run_c(scene, ctrl, paper.build_task(SHORT, scene, jnp.float64), timing, n_windows)
-    return out, jax.tree_util.tree_map(np.asarray, metrics.rollout_metrics("free", out, scene.grasps))
+    ctrl = controller.nominal_controller(scene, paper.make_gains(SHORT, scene, dtype=jnp.float64), timing, jnp.float64)
+    out = c_loop.run_c(scene, ctrl, paper.build_task(SHORT, scene, jnp.float64), timing, n_windows)
+    return out, jax.tree_util.tree_map(np.asarray, metrics.rollout_metrics("free", out, scene.nominal.grasps))
 
 
 @pytest.mark.slow
@@ -342,7 +345,7 @@ def test_a_closed_loop_descent_gives_the_same_metrics_with_either_model():
     dh = load_scene(SHORT.scene, coulomb_scale=SHORT.coulomb_scale, arm_model="dh")
     runs = {
         "mjcf": _run(mj),
-        "dh_lumped": _run(dataclasses.replace(dh, arm_params=lumped_dh(dh, mj))),
+        "dh_lumped": _run(dataclasses.replace(dh, nominal=dh.nominal.replace(arms=lumped_dh(dh, mj)))),
         "dh": _run(dh),
     }
     out, m = runs["mjcf"]
@@ -360,10 +363,10 @@ def test_the_cpus_compiler_option_goes_to_cpu_compiles_only(monkeypatch, small):
     """A GPU's compiler refuses an option it does not know ("No such compile option:
     'xla_cpu_use_fusion_emitters'"): on any backend but the CPU the MJCF arm programs get
     the backend-neutral options only, on the CPU all of them."""
-    assert arm_mjcf.backend_options() == arm_mjcf.COMPILER_OPTIONS  # this suite runs on the CPU
+    assert xla_options.backend_options() == xla_options.COMPILER_OPTIONS  # this suite runs on the CPU
     tree = {"arm": small[2]}
-    assert arm_mjcf.compiler_options(tree, {"a": 1}) == {"a": 1, **arm_mjcf.COMPILER_OPTIONS}
-    assert arm_mjcf.compiler_options({"x": 1.0}, None) is None
+    assert xla_options.compiler_options(tree, {"a": 1}) == {"a": 1, **xla_options.COMPILER_OPTIONS}
+    assert xla_options.compiler_options({"x": 1.0}, None) is None
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
-    gpu = arm_mjcf.backend_options()
-    assert gpu == {"xla_backend_optimization_level": 3} and arm_mjcf.compiler_options(tree, None) == gpu
+    gpu = xla_options.backend_options()
+    assert gpu == {"xla_backend_optimization_level": 3} and xla_options.compiler_options(tree, None) == gpu

@@ -31,9 +31,9 @@ def test_only_the_lines_about_absent_optional_backends_are_held_back(tmp_path, m
 def test_mjx_is_the_package_and_the_core_uses_it():
     from mujoco import mjx
 
-    from objimp_jax import rollout
+    from objimp_jax import mjx_loop
 
-    assert backends.mjx is mjx and rollout.mjx is mjx
+    assert backends.mjx is mjx and mjx_loop.mjx is mjx
 
 
 def test_verbose_names_the_backends(capsys, tmp_path):

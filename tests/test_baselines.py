@@ -20,6 +20,11 @@ I3 = np.eye(3)
 BAR = grasp.make_grasp_set(("rigid", "rigid"), np.stack([I3, I3]), np.array([[0, -0.49, 0], [0, 0.49, 0]]))
 
 
+def _model(g, obj=OBJ):
+    """The object module's model: gains ``g`` on the bar, with its grasps and gravity."""
+    return law.LawModel(gains=g, obj=obj, grasps=BAR, g_world=G_WORLD, dt=DT)
+
+
 def _rot(rng, scale=1.0):
     return se3.so3_exp(jnp.asarray(rng.normal(size=3) * scale))
 
@@ -67,7 +72,7 @@ def _state(rng, gs=BAR):
 
 def _run(variant, meas, cmd, state, obj=OBJ, **gains):
     g = params.make_gains(BAR, dtype=jnp.float64, variant=variant, **gains)
-    return law.object_module(g, obj, BAR, state, meas, cmd, DT, G_WORLD)
+    return law.object_module(_model(g, obj), state, meas, cmd)
 
 
 def _close(a, b, tol=1e-9):
@@ -86,9 +91,9 @@ def test_per_world_variant_runs_each_worlds_own_module_in_one_batch():
     cmd = _command(rng, meas, r=[0.0, 0.0, -0.03])
     state = _state(rng)
     gains = [params.make_gains(BAR, dtype=jnp.float64, variant=v, q_weights=(1.0, 2.0)) for v in params.VARIANTS]
-    want = [law.object_module(g, OBJ, BAR, state, meas, cmd, DT, G_WORLD) for g in gains]
+    want = [law.object_module(_model(g), state, meas, cmd) for g in gains]
     batch = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[params.per_world_variant(g) for g in gains])
-    got = jax.jit(jax.vmap(lambda g: law.object_module(g, OBJ, BAR, state, meas, cmd, DT, G_WORLD)))(batch)
+    got = jax.jit(jax.vmap(lambda g: law.object_module(_model(g), state, meas, cmd)))(batch)
     for i, w in enumerate(want):
         jax.tree_util.tree_map(lambda a, b, i=i: _close(a[i], b), got, w)
     # the variants differ here, so the check above can fail
@@ -107,7 +112,7 @@ def test_default_variant_is_the_law_and_no_distribution_reduces_to_it_at_the_cen
     meas, _ = _measurement(rng)
     cmd, st = _command(rng, meas), _state(rng)
     assert params.make_gains(BAR).variant == params.VARIANT_LAW == "object_impedance"
-    default, _ = law.object_module(params.make_gains(BAR, dtype=jnp.float64), OBJ, BAR, st, meas, cmd, DT, G_WORLD)
+    default, _ = law.object_module(_model(params.make_gains(BAR, dtype=jnp.float64)), st, meas, cmd)
     nodist, _ = _run("no_distribution", meas, cmd, st)
     for f in dataclasses.fields(default):
         # With C at the centre of mass and Q = I, Schneider–Cannon is this law exactly.
@@ -280,7 +285,7 @@ def test_each_variant_holds_the_bar(variant):
     # 0.9 % too little, at 25 ms 0.1 %): within 0.3 %, not dropped or thrown.
     still = (np.asarray(rec.t) > 0.025) & (np.asarray(rec.t) < 0.045)
     f_up = np.asarray(rec.grasp_wrench_w[:, :, 2]).sum(axis=1)[still]
-    mass = float(shared.run("fig4", "c")["scene"].obj_params.mass)
+    mass = float(shared.run("fig4", "c")["scene"].nominal.obj.mass)
     np.testing.assert_allclose(f_up, mass * 9.81, rtol=3e-3)
     # The symmetric and master/slave modules are told apart from the law by the closed loop
     # (not only by their unit tests); no_distribution is the law here, C at the centre of

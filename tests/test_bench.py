@@ -102,7 +102,7 @@ def test_quick_bench_numbers_are_positive_and_finite(quick_doc):
 
 
 def test_quick_bench_c_loop_matches_the_reference_loop(quick_doc):
-    """The batched C-engine loop is the closed loop of ``rollout.run_c``, world for world."""
+    """The batched C-engine loop is the closed loop of ``c_loop.run_c``, world for world."""
     doc, _ = quick_doc
     assert doc["c_engine"]["check_against_run_c"]["max_abs_obj_pos_diff_m"] < 1e-6
 
@@ -176,7 +176,7 @@ def test_evidence_refuses_an_out_that_is_a_file(tmp_path, capsys):
 
 def test_chunked_jobs_stop_between_chunks_at_their_time_limit(tmp_path):
     """No chunk starts past the limit; the chunks done stay on disk and a rerun resumes."""
-    from objimp_jax.experiments import batched
+    from objimp_jax.experiments import chunks
 
     ran = []
 
@@ -184,11 +184,11 @@ def test_chunked_jobs_stop_between_chunks_at_their_time_limit(tmp_path):
         ran.append(idx[0])
         return {"x": np.asarray(idx, float)}
 
-    with batched.time_limit(time.perf_counter() - 1.0), pytest.raises(batched.OutOfTime):
-        batched.run_chunks(tmp_path, 4, 2, run_chunk, "test")
+    with chunks.time_limit(time.perf_counter() - 1.0), pytest.raises(chunks.OutOfTime):
+        chunks.run_chunks(tmp_path, 4, 2, run_chunk, "test")
     assert ran == [] and not (tmp_path / "chunks").exists()
-    res, t = batched.run_chunks(tmp_path, 4, 2, run_chunk, "test")
+    res, t = chunks.run_chunks(tmp_path, 4, 2, run_chunk, "test")
     np.testing.assert_array_equal(res["x"], [0, 1, 2, 3])
-    with batched.time_limit(time.perf_counter() - 1.0):  # every chunk on disk: nothing to start
-        res, t = batched.run_chunks(tmp_path, 4, 2, run_chunk, "test")
+    with chunks.time_limit(time.perf_counter() - 1.0):  # every chunk on disk: nothing to start
+        res, t = chunks.run_chunks(tmp_path, 4, 2, run_chunk, "test")
     assert t["chunks_reused"] == 2 and t["chunks_run"] == 0

@@ -105,7 +105,7 @@ def _build_and_load(tmp_path, kinds, **arm_changes):
 @pytest.mark.parametrize("kinds", [("rigid", "point"), ("rigid", "frictionless")])
 def test_point_and_frictionless_grasps_load_with_their_types(tmp_path, kinds):
     _path, scene = _build_and_load(tmp_path, kinds)
-    assert scene.name == "scene" and scene.grasps.kinds == kinds
+    assert scene.name == "scene" and scene.nominal.grasps.kinds == kinds
     assert scene.arm_model == "mjcf"
     m = scene.model
     d = mujoco.MjData(m)
@@ -114,7 +114,7 @@ def test_point_and_frictionless_grasps_load_with_their_types(tmp_path, kinds):
     assert d.nefc > 0 and np.abs(d.efc_pos[d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY]).max() < 1e-12
     if kinds[1] == "frictionless":
         # The hand pushes along the grasp frame's z: the slider's plane normal.
-        S = np.asarray(scene.grasps.S)[6:, -1]
+        S = np.asarray(scene.nominal.grasps.S)[6:, -1]
         np.testing.assert_allclose(np.abs(S), [0, 0, 1, 0, 0, 0], atol=1e-12)
         assert m.body("contact_right").parentid == m.body("bar").id
     else:
@@ -142,7 +142,7 @@ def test_the_written_scene_follows_the_conventions(tmp_path):
         # The arm file's other bodies keep their names, prefixed.
         m.body(f"{side}_gripper_prop_link")
     assert m.equality("weld_left").obj1id == m.body("bar").id
-    assert scene.grasps.kinds == (grasp.RIGID, grasp.RIGID)
+    assert scene.nominal.grasps.kinds == (grasp.RIGID, grasp.RIGID)
 
 
 def test_solve_home_reaches_a_pose_and_reports_what_it_cannot():

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from objimp_jax.experiments import batched
+from objimp_jax.experiments import chunks
 
 
 def _fake(calls):
@@ -20,16 +20,16 @@ def _fake(calls):
 @pytest.fixture
 def run_dir(tmp_path):
     """A folder claimed for config fingerprint ``f1``, its 3 chunks of 2 worlds run once."""
-    batched.prepare_dir(tmp_path, {"a": 1}, "f1", force=False, job="sweep")
+    chunks.prepare_dir(tmp_path, {"a": 1}, "f1", force=False, job="sweep")
     calls = []
-    res, t = batched.run_chunks(tmp_path, 6, 2, _fake(calls), "sweep")
+    res, t = chunks.run_chunks(tmp_path, 6, 2, _fake(calls), "sweep")
     assert t["chunks_run"] == 3 and len(calls) == 3
     return tmp_path, res
 
 
 def _resume(out, capsys):
     calls = []
-    res, t = batched.run_chunks(out, 6, 2, _fake(calls), "sweep")
+    res, t = chunks.run_chunks(out, 6, 2, _fake(calls), "sweep")
     return res, t, calls, capsys.readouterr().err.splitlines()
 
 
@@ -40,7 +40,7 @@ def test_a_whole_chunk_is_loaded_and_marked_with_its_config(run_dir, capsys):
     assert t["chunks_reused"] == 3 and not calls and err == []
     np.testing.assert_array_equal(res["m"], first["m"])
     with np.load(out / "chunks" / "chunk_00000.npz") as z:
-        assert str(z[batched.FINGERPRINT_KEY]) == "f1" and z[batched.WORLDS_KEY].tolist() == [0, 1]
+        assert str(z[chunks.FINGERPRINT_KEY]) == "f1" and z[chunks.WORLDS_KEY].tolist() == [0, 1]
 
 
 @pytest.mark.parametrize("damage", ["cut short", "flipped byte", "not a zip", "empty", "foreign", "other worlds"])
@@ -61,9 +61,9 @@ def test_a_damaged_or_foreign_chunk_is_run_again_with_one_warning_line(run_dir, 
     elif damage == "empty":
         path.write_bytes(b"")
     elif damage == "foreign":  # whole, same worlds, another config's numbers
-        batched.save_chunk(path, np.array([2, 3]), {"v": np.zeros(2), "m": np.zeros((2, 2))}, "another config")
+        chunks.save_chunk(path, np.array([2, 3]), {"v": np.zeros(2), "m": np.zeros((2, 2))}, "another config")
     else:
-        batched.save_chunk(path, np.array([4, 5]), {"v": np.zeros(2), "m": np.zeros((2, 2))}, "f1")
+        chunks.save_chunk(path, np.array([4, 5]), {"v": np.zeros(2), "m": np.zeros((2, 2))}, "f1")
     res, t, calls, err = _resume(out, capsys)
     assert calls == [[2, 3]] and t["chunks_run"] == 1 and t["chunks_reused"] == 2
     assert err == ["sweep: chunk_00001.npz is damaged or from another run; running it again"]
@@ -75,6 +75,6 @@ def test_a_damaged_or_foreign_chunk_is_run_again_with_one_warning_line(run_dir, 
 
 def test_load_chunk_checks_the_fingerprint_only_where_there_is_one(tmp_path):
     p = tmp_path / "c.npz"
-    batched.save_chunk(p, np.arange(2), {"v": np.ones(2)})
-    assert batched.load_chunk(p, np.arange(2)) is not None
-    assert batched.load_chunk(p, np.arange(2), "f1") is None  # unmarked: not this config's
+    chunks.save_chunk(p, np.arange(2), {"v": np.ones(2)})
+    assert chunks.load_chunk(p, np.arange(2)) is not None
+    assert chunks.load_chunk(p, np.arange(2), "f1") is None  # unmarked: not this config's

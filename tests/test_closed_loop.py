@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import shared
 
-from objimp_jax import metrics, plant, rollout
+from objimp_jax import c_loop, controller, metrics, plant
 from objimp_jax.experiments import paper, reproduce
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("dual_bar")]
@@ -113,9 +113,10 @@ def test_vmap_over_worlds_matches_single_runs(runs):
     scene = plant.load_scene(exp.scene, coulomb_scale=exp.coulomb_scale)
     heavy = program(plant.scale_object(mx, scene, 1.2), d0, ctrl, task)
     singles = [reproduce.experiment_metrics(exp, r) for r in (runs[0]["rollout"], heavy)]
+    from objimp_jax import runtime
     from objimp_jax.experiments import batched
 
-    with batched.precision("float64") as dtype:
+    with runtime.precision("float64") as dtype:
         b = batched.Runner(exp, dtype).run_gains([{}, {}], [1.0, 1.2])
     gaps = {}
     for w, single in enumerate(singles):
@@ -140,8 +141,10 @@ def test_run_c_compiles_once_per_layout():
     timing = paper.timing_for(exp)
 
     def once(scene):
-        ctrl = rollout.nominal_controller(scene, paper.make_gains(exp, scene, dtype=jnp.float64), timing, jnp.float64)
-        return rollout.run_c(scene, ctrl, paper.build_task(exp, scene, jnp.float64), timing, 3)
+        ctrl = controller.nominal_controller(
+            scene, paper.make_gains(exp, scene, dtype=jnp.float64), timing, jnp.float64
+        )
+        return c_loop.run_c(scene, ctrl, paper.build_task(exp, scene, jnp.float64), timing, 3)
 
     scene = plant.load_scene(exp.scene, coulomb_scale=0.0)
     first = once(scene)
@@ -193,17 +196,18 @@ def test_a_float64_run_after_a_float32_one_has_float64_models():
     made after a float32 one in the same process took the float32 scene: its arm and object
     models rounded to float32 became the program's constants (an internal force 2e-6 N off
     a fresh process's, and the program cache handed such a program to other processes)."""
+    from objimp_jax import runtime
     from objimp_jax.experiments import batched
 
     exp = shared.experiment("fig4")
-    with batched.precision("float32") as dtype:
+    with runtime.precision("float32") as dtype:
         first = batched.Runner(exp, dtype)
-    with batched.precision("float64") as dtype:
+    with runtime.precision("float64") as dtype:
         runner = batched.Runner(exp, dtype)
         fresh = plant.load_scene(exp.scene, coulomb_scale=exp.coulomb_scale)
-    assert {str(x.dtype) for x in jax.tree_util.tree_leaves(first.scene.arm_params)} == {"float32"}
-    for tree in ("arm_params", "obj_params"):
-        got, want = (jax.tree_util.tree_leaves(getattr(s, tree)) for s in (runner.scene, fresh))
+    assert {str(x.dtype) for x in jax.tree_util.tree_leaves(first.scene.nominal.arms)} == {"float32"}
+    for tree in ("arms", "obj"):
+        got, want = (jax.tree_util.tree_leaves(getattr(s.nominal, tree)) for s in (runner.scene, fresh))
         assert all(a.dtype == jnp.float64 for a in got)
         for a, b in zip(got, want, strict=True):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

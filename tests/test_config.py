@@ -10,7 +10,7 @@ import pytest
 
 from objimp_jax import cli
 from objimp_jax.errors import ObjimpError
-from objimp_jax.experiments import batched, config, montecarlo
+from objimp_jax.experiments import chunks, config, montecarlo
 
 CONFIGS = pathlib.Path(config.__file__).parent / "configs"
 
@@ -185,20 +185,20 @@ def test_summary_counts_diverged_worlds_as_failures():
 
 
 def test_padded_chunks():
-    c = batched.padded_chunks(5, 2)
+    c = chunks.padded_chunks(5, 2)
     assert [x.tolist() for x in c] == [[0, 1], [2, 3], [4, 4]]
 
 
 def test_a_changed_config_is_refused_unless_forced(tmp_path):
     out = tmp_path / "out"
-    batched.prepare_dir(out, {"a": 1}, "f1", force=False)
+    chunks.prepare_dir(out, {"a": 1}, "f1", force=False)
     (out / "chunks" / "chunk_00000.npz").write_bytes(b"x")
-    batched.prepare_dir(out, {"a": 1}, "f1", force=False)  # same config: resumes
+    chunks.prepare_dir(out, {"a": 1}, "f1", force=False)  # same config: resumes
     assert (out / "chunks" / "chunk_00000.npz").exists()
     with pytest.raises(ObjimpError, match="different config"):
-        batched.prepare_dir(out, {"a": 2}, "f2", force=False)
+        chunks.prepare_dir(out, {"a": 2}, "f2", force=False)
     assert (out / "chunks" / "chunk_00000.npz").exists()
-    batched.prepare_dir(out, {"a": 2}, "f2", force=True)
+    chunks.prepare_dir(out, {"a": 2}, "f2", force=True)
     assert not any((out / "chunks").iterdir())
 
 
@@ -374,8 +374,8 @@ def test_static_axes_group_configurations_and_results_come_back_in_order(tmp_pat
     assert len(configs) == 12
     g = sweep.groups(configs)
     assert len(g) == 4 and all(len(v) == 3 for v in g.values())
-    chunks = sweep.group_chunks(configs, 2)
-    for idx in chunks:  # a chunk never mixes groups
+    grouped = sweep.group_chunks(configs, 2)
+    for idx in grouped:  # a chunk never mixes groups
         assert len({config.static_signature(configs[i]) for i in idx}) == 1 and len(idx) == 2
     calls = []
 
@@ -383,10 +383,10 @@ def test_static_axes_group_configurations_and_results_come_back_in_order(tmp_pat
         calls.append(idx)
         return {"v": 10.0 * idx}
 
-    res, t = batched.run_chunks(tmp_path, len(configs), 2, fake, "test", chunks=chunks)
+    res, t = chunks.run_chunks(tmp_path, len(configs), 2, fake, "test", chunks=grouped)
     np.testing.assert_array_equal(res["v"], 10.0 * np.arange(12))
-    assert t["chunks"] == len(chunks) == 8
-    res2, t2 = batched.run_chunks(tmp_path, len(configs), 2, fake, "test", chunks=chunks)
+    assert t["chunks"] == len(grouped) == 8
+    res2, t2 = chunks.run_chunks(tmp_path, len(configs), 2, fake, "test", chunks=grouped)
     assert t2["chunks_run"] == 0 and len(calls) == 8
     np.testing.assert_array_equal(res2["v"], res["v"])
 
@@ -426,13 +426,12 @@ def test_world_draws_and_sensor_noise_do_not_depend_on_the_precision():
     import jax
     import jax.numpy as jnp
 
-    from objimp_jax import plant
-    from objimp_jax.experiments import batched
+    from objimp_jax import plant, runtime
 
     full = config.parse_montecarlo(config.tomllib.loads(MC + NEW_UNCERTAIN))
     draws, noisy = {}, {}
     for prec in ("float32", "float64"):
-        with batched.precision(prec) as dtype:
+        with runtime.precision(prec) as dtype:
             draws[prec] = [montecarlo.sample_world(full, 2, w) for w in range(4)]
             draws[prec].append(montecarlo.jitter_of(full, 3, 2, 50))
             z = jnp.zeros((2, 6), dtype)

@@ -14,7 +14,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from objimp_jax.experiments import batched
+from objimp_jax.experiments import chunks
 
 SCRIPT = textwrap.dedent(
     """
@@ -24,7 +24,7 @@ SCRIPT = textwrap.dedent(
     out, port, pid = pathlib.Path(sys.argv[1]), sys.argv[2], int(sys.argv[3])
     jax.distributed.initialize(coordinator_address=f"localhost:{port}", num_processes=2, process_id=pid)
     assert jax.process_count() == 2 and jax.process_index() == pid
-    from objimp_jax.experiments import batched
+    from objimp_jax.experiments import chunks
     ran = []
 
     def run_chunk(idx):
@@ -32,7 +32,7 @@ SCRIPT = textwrap.dedent(
         return {"x": idx.astype(float) ** 2, "who": np.full(len(idx), pid)}
 
     (out / "chunks").mkdir(parents=True, exist_ok=True)
-    res, timing = batched.run_chunks(out, 10, 3, run_chunk, f"process {pid}")
+    res, timing = chunks.run_chunks(out, 10, 3, run_chunk, f"process {pid}")
     print(json.dumps({"ran": ran, "x": res["x"].tolist(), "who": res["who"].tolist(), "timing": timing}))
     """
 )
@@ -75,10 +75,10 @@ def test_processes_split_the_chunks_and_merge_the_same_results(tmp_path):
 
 def test_process_share_is_a_partition():
     for count in (1, 2, 3, 5):
-        shares = [batched.process_share(11, i, count) for i in range(count)]
+        shares = [chunks.process_share(11, i, count) for i in range(count)]
         assert sorted(c for s in shares for c in s) == list(range(11))
-    assert batched.process_share(4) == [0, 1, 2, 3]  # one process: every chunk
-    assert np.all(np.diff(batched.process_share(11, 1, 3)) == 3)
+    assert chunks.process_share(4) == [0, 1, 2, 3]  # one process: every chunk
+    assert np.all(np.diff(chunks.process_share(11, 1, 3)) == 3)
 
 
 def test_a_dead_peer_ends_the_run_in_one_line_after_the_timeout(tmp_path, monkeypatch):
@@ -90,14 +90,14 @@ def test_a_dead_peer_ends_the_run_in_one_line_after_the_timeout(tmp_path, monkey
     from objimp_jax.errors import ObjimpError
 
     monkeypatch.setenv("OBJIMP_PEER_TIMEOUT_S", "0.2")
-    monkeypatch.setattr(batched, "WAIT_POLL_S", 0.02)
+    monkeypatch.setattr(chunks, "WAIT_POLL_S", 0.02)
     clock = {"t": 0.0}
 
     def sleep(s):
         clock["t"] += s
 
-    monkeypatch.setattr(batched.time, "perf_counter", lambda: clock["t"])
-    monkeypatch.setattr(batched.time, "sleep", sleep)
+    monkeypatch.setattr(chunks.time, "perf_counter", lambda: clock["t"])
+    monkeypatch.setattr(chunks.time, "sleep", sleep)
     (tmp_path / "chunks").mkdir()
     ran = []
 
@@ -107,7 +107,7 @@ def test_a_dead_peer_ends_the_run_in_one_line_after_the_timeout(tmp_path, monkey
         return {"x": idx.astype(float) ** 2}
 
     with pytest.raises(ObjimpError) as e:
-        batched.run_chunks(tmp_path, 4, 2, run_chunk, "montecarlo", share=[0])
+        chunks.run_chunks(tmp_path, 4, 2, run_chunk, "montecarlo", share=[0])
     waited = clock["t"] - 0.1
     msg = str(e.value)
     assert "\n" not in msg and msg.startswith("montecarlo: no complete chunk_00001.npz from process ")
@@ -116,8 +116,8 @@ def test_a_dead_peer_ends_the_run_in_one_line_after_the_timeout(tmp_path, monkey
     assert ran == [[0, 1]] and 5 * 0.1 < waited <= 5 * 0.1 + 0.02 + 1e-9
     assert (tmp_path / "chunks" / "chunk_00000.npz").exists()
     # The peer's chunk appears (a rerun of it): the run completes, running nothing again.
-    batched.save_chunk(tmp_path / "chunks" / "chunk_00001.npz", np.array([2, 3]), {"x": np.array([4.0, 9.0])})
-    res, timing = batched.run_chunks(tmp_path, 4, 2, run_chunk, "montecarlo", share=[0])
+    chunks.save_chunk(tmp_path / "chunks" / "chunk_00001.npz", np.array([2, 3]), {"x": np.array([4.0, 9.0])})
+    res, timing = chunks.run_chunks(tmp_path, 4, 2, run_chunk, "montecarlo", share=[0])
     assert res["x"].tolist() == [0.0, 1.0, 4.0, 9.0] and timing["chunks_reused"] == 1 and ran == [[0, 1]]
 
 
@@ -127,16 +127,16 @@ def test_the_peer_timeout_defaults_to_ten_minutes(monkeypatch, tmp_path):
     from objimp_jax.errors import ObjimpError
 
     monkeypatch.delenv("OBJIMP_PEER_TIMEOUT_S", raising=False)
-    assert batched.PEER_TIMEOUT_S == 600.0
+    assert chunks.PEER_TIMEOUT_S == 600.0
     clock = {"t": 0.0, "polls": 0}
 
     def sleep(s):
         clock["t"] += 100.0
         clock["polls"] += 1
 
-    monkeypatch.setattr(batched.time, "perf_counter", lambda: clock["t"])
-    monkeypatch.setattr(batched.time, "sleep", sleep)
+    monkeypatch.setattr(chunks.time, "perf_counter", lambda: clock["t"])
+    monkeypatch.setattr(chunks.time, "sleep", sleep)
     (tmp_path / "chunks").mkdir()
     with pytest.raises(ObjimpError, match=r"no complete chunk_00001\.npz from process 0 after 700 s"):
-        batched.run_chunks(tmp_path, 2, 1, lambda idx: {"x": idx.astype(float)}, "sweep", share=[0])
+        chunks.run_chunks(tmp_path, 2, 1, lambda idx: {"x": idx.astype(float)}, "sweep", share=[0])
     assert clock["polls"] == 7

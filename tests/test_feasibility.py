@@ -31,7 +31,7 @@ def test_the_offset_is_the_sum_of_the_biases_along_world_z_and_the_mass_error(sc
     np.testing.assert_allclose(off, [0.6, 0.0], atol=1e-9)  # two alike add up, opposite ones cancel
     side = np.stack([Ri.T @ np.array([1.0, 0.0, 0.0]) for Ri in R])
     np.testing.assert_allclose(feasibility.contact_force_offset(scene, [_draw(2.0 * side)]), 0.0, atol=1e-9)
-    m = float(scene.obj_params.mass)
+    m = float(scene.nominal.obj.mass)
     dm = feasibility.contact_force_offset(scene, [_draw(np.zeros((2, 3)), mass=1.004, model=1.0)])
     np.testing.assert_allclose(dm, m * 0.004 * feasibility.G, rtol=1e-12)
 

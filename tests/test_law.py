@@ -8,11 +8,16 @@ import numpy as np
 import pytest
 from jax.test_util import check_grads
 
-from objimp_jax import arm, grasp, law, objects, params, se3
+from objimp_jax import arm, arm_dh, grasp, law, objects, params, se3
 
 G_WORLD = jnp.array([0.0, 0.0, -9.81])
 OBJ = objects.ObjectParams(mass=jnp.asarray(0.5), inertia=jnp.diag(jnp.array([0.04, 0.001, 0.04])))
 DT = 0.0022
+
+
+def model(g, gs, dt=DT):
+    """The object module's model: gains ``g`` and grasps ``gs`` with the test object and gravity."""
+    return law.LawModel(gains=g, obj=OBJ, grasps=gs, g_world=G_WORLD, dt=dt)
 
 
 def _rot(rng, scale=1.0):
@@ -147,7 +152,7 @@ def test_hands_apply_exactly_the_net_wrench_whatever_q_and_internal_force(mode):
         g = params.make_gains(gs, q_weights=np.exp(rng.uniform(-2, 2, gs.d)), fext_mode=mode, dtype=jnp.float64)
         meas = consistent_measurement(rng, gs, offs, free_rates=1.0)
         cmd = random_command(rng, gs, meas, r=jnp.asarray(rng.normal(size=3) * 0.1))
-        out, _ = law.object_module(g, OBJ, gs, random_state(rng, gs), meas, cmd, DT, G_WORLD)
+        out, _ = law.object_module(model(g, gs), random_state(rng, gs), meas, cmd)
         W_SSH = grasp.wrist_to_net_map(gs, *offs)
         np.testing.assert_allclose(W_SSH @ out.F_wrist_d.reshape(-1), out.F_net_d, atol=1e-9)
         # Every commanded wrist wrench is transmittable: F_w = W_h S f.
@@ -168,7 +173,7 @@ def test_weights_share_the_load_by_the_weighted_inverse():
     g = params.make_gains(gs, q_weights=q, int_kp=0.0, int_ki=0.0, dtype=jnp.float64)
     meas = consistent_measurement(rng, gs, offs)
     cmd = random_command(rng, gs, meas).replace(f_int_d=jnp.zeros(gs.d))
-    out, _ = law.object_module(g, OBJ, gs, law.init_object_state(gs, jnp.float64), meas, cmd, DT, G_WORLD)
+    out, _ = law.object_module(model(g, gs), law.init_object_state(gs, jnp.float64), meas, cmd)
     W = np.asarray(grasp.grasp_matrix(gs))
     F = np.asarray(out.F_net_d)
     want = np.diag(1 / q) @ W.T @ np.linalg.solve(W @ np.diag(1 / q) @ W.T, F)
@@ -187,8 +192,8 @@ def test_internal_command_changes_no_net_wrench():
     meas = consistent_measurement(rng, gs, offs)
     cmd = random_command(rng, gs, meas)
     state = random_state(rng, gs)
-    a, _ = law.object_module(g, OBJ, gs, state, meas, cmd, DT, G_WORLD)
-    b, _ = law.object_module(g, OBJ, gs, state, meas, cmd.replace(f_int_d=cmd.f_int_d * 7 + 3), DT, G_WORLD)
+    a, _ = law.object_module(model(g, gs), state, meas, cmd)
+    b, _ = law.object_module(model(g, gs), state, meas, cmd.replace(f_int_d=cmd.f_int_d * 7 + 3))
     np.testing.assert_allclose(a.F_net_d, b.F_net_d, atol=1e-10)
     assert np.abs(np.asarray(a.F_wrist_d - b.F_wrist_d)).max() > 1e-2
 
@@ -202,7 +207,7 @@ def test_rigid_hand_accelerations_are_rigid_body_kinematics():
     meas = consistent_measurement(rng, gs, offs)
     r = jnp.asarray([0.0, 0.1, -0.05])
     cmd = random_command(rng, gs, meas, r=r)
-    out, _ = law.object_module(g, OBJ, gs, random_state(rng, gs), meas, cmd, DT, G_WORLD)
+    out, _ = law.object_module(model(g, gs), random_state(rng, gs), meas, cmd)
     Vdot_po = objects.offset_adjoint(r) @ out.Vdot_c_d
     for i in range(2):
         R_ow, p_ow = se3.compose(gs.R_obj_grasp[i], gs.p_obj_grasp[i], offs[0][i], offs[1][i])
@@ -217,7 +222,7 @@ def test_point_contact_accelerations_satisfy_the_differentiated_constraint():
     g = params.make_gains(gs, dtype=jnp.float64)
     meas = consistent_measurement(rng, gs, offs, free_rates=1.0)
     cmd = random_command(rng, gs, meas)
-    out, _ = law.object_module(g, OBJ, gs, random_state(rng, gs), meas, cmd, DT, G_WORLD)
+    out, _ = law.object_module(model(g, gs), random_state(rng, gs), meas, cmd)
     S = jnp.asarray(gs.S)
     Wh = grasp.hand_map(*offs)
     lhs = S.T @ (Wh.T @ out.Vdot_wrist_d.reshape(-1) + law._hand_map_rate_times_twist(gs, *offs, meas))
@@ -272,7 +277,7 @@ def test_external_force_estimate_recovers_the_true_wrench(mode):
     W_S = grasp.grasp_matrix(gs)
     f = grasp.weighted_pinv(W_S, jnp.ones(gs.d)) @ F_hands
     F_w = (grasp.hand_map(*offs) @ jnp.asarray(gs.S) @ f).reshape(2, 6)
-    out, _ = law.object_module(g, OBJ, gs, state, meas.replace(F_wrist=F_w), cmd, DT, G_WORLD)
+    out, _ = law.object_module(model(g, gs), state, meas.replace(F_wrist=F_w), cmd)
     np.testing.assert_allclose(out.F_ext_hat, F_ext, atol=1e-9)
 
 
@@ -292,11 +297,11 @@ def test_internal_force_measurement_and_clamped_integral():
     meas = meas.replace(F_wrist=F_w.reshape(2, 6))
     cmd = random_command(rng, gs, meas).replace(f_int_d=jnp.zeros(12))
     state = law.init_object_state(gs, jnp.float64)
-    out, state = law.object_module(g, OBJ, gs, state, meas, cmd, DT, G_WORLD)
+    out, state = law.object_module(model(g, gs), state, meas, cmd)
     np.testing.assert_allclose(out.f_int_meas, squeeze, atol=1e-9)
     np.testing.assert_allclose(state.int_integral, -squeeze * DT, atol=1e-12)
     for _ in range(200):
-        out, state = law.object_module(g, OBJ, gs, state, meas, cmd, DT, G_WORLD)
+        out, state = law.object_module(model(g, gs), state, meas, cmd)
     np.testing.assert_allclose(np.abs(np.asarray(state.int_integral)[[1, 7]]), 0.05, atol=1e-12)  # clamped
     # The PI pushes against the squeeze: arm 1 pulls less along +Y than the load split asks.
     np.testing.assert_allclose(out.F_wrist_d[0, 1] - out.F_wrist_d[1, 1], 2 * (-0.2 * 3.0 - 0.6 * 0.05), atol=1e-9)
@@ -334,7 +339,7 @@ def test_object_returns_to_target_held_by_feedback_linearised_hands():
         meas = law.Measurement(
             R_world_obj=R, p_world_obj=p, V_obj=V, R_world_wrist=R_pw, p_world_wrist=p_pw, V_wrist=A @ V, F_wrist=F_w
         )
-        out, st = law.object_module(g, OBJ, gs, st, meas, cmd, dt, G_WORLD)
+        out, st = law.object_module(model(g, gs, dt), st, meas, cmd)
         F_a = out.Vdot_wrist_d @ H + out.F_wrist_d  # H symmetric
         rhs = jnp.einsum("kji,kj->i", A, F_a) - objects.bias_at_com(
             OBJ.mass, OBJ.inertia, V, objects.gravity_body(R, G_WORLD)
@@ -359,7 +364,7 @@ def test_object_returns_to_target_held_by_feedback_linearised_hands():
 def _module_fn(gs, meas, cmd, state):
     def f(kp, kv, q_weights, int_kp, V_obj, p_obj):
         g = params.make_gains(gs, dtype=jnp.float64).replace(kp=kp, kv=kv, q_weights=q_weights, int_kp=int_kp)
-        out, st = law.object_module(g, OBJ, gs, state, meas.replace(V_obj=V_obj, p_world_obj=p_obj), cmd, DT, G_WORLD)
+        out, st = law.object_module(model(g, gs), state, meas.replace(V_obj=V_obj, p_world_obj=p_obj), cmd)
         return jnp.concatenate([out.F_wrist_d.reshape(-1), out.Vdot_wrist_d.reshape(-1), st.int_integral])
 
     return f
@@ -396,8 +401,9 @@ def test_float32_and_float64_agree():
     g64 = params.make_gains(gs, dtype=jnp.float64)
     g32 = params.make_gains(gs, dtype=jnp.float32)
     gs32 = to32(gs)
-    out64, _ = law.object_module(g64, OBJ, gs, state, meas, cmd, DT, G_WORLD)
-    out32, _ = jax.jit(law.object_module)(g32, to32(OBJ), gs32, to32(state), to32(meas), to32(cmd), DT, to32(G_WORLD))
+    out64, _ = law.object_module(model(g64, gs), state, meas, cmd)
+    model32 = law.LawModel(g32, to32(OBJ), gs32, to32(G_WORLD), DT)
+    out32, _ = jax.jit(law.object_module)(model32, to32(state), to32(meas), to32(cmd))
     assert out32.F_wrist_d.dtype == jnp.float32
     scale = np.abs(np.asarray(out64.F_wrist_d)).max()
     np.testing.assert_allclose(out32.F_wrist_d, out64.F_wrist_d, atol=2e-5 * scale)
@@ -413,7 +419,7 @@ def test_jit_does_not_recompile_and_vmap_equals_loop():
 
     def module(state, meas, cmd):
         traces.append(1)
-        return law.object_module(g, OBJ, gs, state, meas, cmd, DT, G_WORLD)
+        return law.object_module(model(g, gs), state, meas, cmd)
 
     jmod = jax.jit(module)
     worlds = []
@@ -440,22 +446,22 @@ def test_arm_module_realises_the_desired_wrist_acceleration_and_wrench():
     g = params.make_gains(gs, dtype=jnp.float64)
     T_tool = np.eye(4)
     T_tool[2, 3] = 0.056
-    a = arm.puma560(T_link6_tool=T_tool, dtype=jnp.float64)
+    a = arm_dh.puma560(T_link6_tool=T_tool, dtype=jnp.float64)
     q = jnp.array([0.3, 0.8, -2.0, 0.4, 0.9, -0.2])
     qd = jnp.asarray(rng.normal(size=6) * 0.3)
     Vdot_d = jnp.asarray(rng.normal(size=6) * 0.5)
     F_d = jnp.asarray(rng.normal(size=6) * 3)
     out = law.arm_module(g, a, q, qd, Vdot_d, F_d)
     assert not bool(out.saturated) and not bool(out.near_singular)
-    J = arm.body_jacobian(a, q)
-    qdd = jnp.linalg.solve(arm.mass_matrix(a, q), out.tau - arm.bias(a, q, qd) - J.T @ F_d - arm.friction(a, qd, 1e-2))
-    np.testing.assert_allclose(J @ qdd + arm.jdot_qdot(a, q, qd), Vdot_d, atol=1e-8)
+    J = a.body_jacobian(q)
+    qdd = jnp.linalg.solve(a.mass_matrix(q), out.tau - a.bias(q, qd) - J.T @ F_d - arm.friction(a, qd, 1e-2))
+    np.testing.assert_allclose(J @ qdd + a.jdot_qdot(q, qd), Vdot_d, atol=1e-8)
 
 
 def test_arm_module_flags_the_wrist_singularity_and_stays_finite():
     gs = bar_grasps()
     g = params.make_gains(gs, dtype=jnp.float64)
-    a = arm.puma560(dtype=jnp.float64)
+    a = arm_dh.puma560(dtype=jnp.float64)
     q = jnp.array([0.3, 0.8, -2.0, 0.4, 0.0, -0.2])  # q5 = 0: wrist axes 4 and 6 align
     out = law.arm_module(g, a, q, jnp.zeros(6), jnp.ones(6), jnp.zeros(6))
     assert bool(out.near_singular)

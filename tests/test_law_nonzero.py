@@ -10,9 +10,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from test_law import DT, G_WORLD, OBJ, bar_grasps
+from test_law import DT, G_WORLD, OBJ, bar_grasps, model
 
-from objimp_jax import arm, grasp, law, objects, params, se3
+from objimp_jax import arm, arm_dh, grasp, law, objects, params, se3
 
 pytestmark = pytest.mark.usefixtures("_x64")
 
@@ -48,7 +48,7 @@ def _hold_with_ideal_hands(g, cmd, steps=1500, dt=1e-3):
         meas = law.Measurement(
             R_world_obj=R, p_world_obj=p, V_obj=V, R_world_wrist=R_pw, p_world_wrist=p_pw, V_wrist=A @ V, F_wrist=F_w
         )
-        out, st = law.object_module(g, OBJ, gs, st, meas, cmd, dt, G_WORLD)
+        out, st = law.object_module(model(g, gs, dt), st, meas, cmd)
         F_a = out.Vdot_wrist_d @ H + out.F_wrist_d
         rhs = jnp.einsum("kji,kj->i", A, F_a) - objects.bias_at_com(
             OBJ.mass, OBJ.inertia, V, objects.gravity_body(R, G_WORLD)
@@ -164,7 +164,7 @@ def test_commanded_contact_wrench_is_read_in_world_axes_about_c_on_a_tilted_bar(
         F_wrist=f.reshape(2, 6),  # wrist = grasp frame
     )
     cmd = _still_command(jnp.asarray(R), jnp.asarray(p_o + R @ r), gs.d, F_d=jnp.asarray(F_d), r=jnp.asarray(r))
-    out, _ = law.object_module(g, OBJ, gs, law.init_object_state(gs, jnp.float64), meas, cmd, DT, G_WORLD)
+    out, _ = law.object_module(model(g, gs), law.init_object_state(gs, jnp.float64), meas, cmd)
     np.testing.assert_allclose(np.asarray(out.delta), 0.0, atol=1e-12)
     np.testing.assert_allclose(np.asarray(out.F_ext_hat), F_ext_o, atol=1e-10)
     np.testing.assert_allclose(np.asarray(out.Vdot_c_d), 0.0, atol=1e-10)
@@ -194,15 +194,14 @@ def test_external_force_filter_is_a_first_order_lag_of_its_time_constant():
     )  # fmt: skip
     cmd = _still_command(I3, jnp.zeros(3), gs.d)
     raw, _ = law.object_module(
-        g.replace(fext_filter_tau=jnp.asarray(0.0)), OBJ, gs, law.init_object_state(gs, jnp.float64), meas, cmd, DT,
-        G_WORLD,
-    )  # fmt: skip
+        model(g.replace(fext_filter_tau=jnp.asarray(0.0)), gs), law.init_object_state(gs, jnp.float64), meas, cmd
+    )
     weight = np.concatenate([-float(OBJ.mass) * np.asarray(G_WORLD), np.zeros(3)])
     F_raw = weight - np.asarray(grasp.wrist_to_net_map(gs, jnp.stack([I3, I3]), jnp.zeros((2, 3))) @ F_w.reshape(-1))
     np.testing.assert_allclose(np.asarray(raw.F_ext_hat), F_raw, atol=1e-12)
 
     def cycle(st, _):
-        out, st = law.object_module(g, OBJ, gs, st, meas, cmd, DT, G_WORLD)
+        out, st = law.object_module(model(g, gs), st, meas, cmd)
         return st, (out.F_ext_hat, out.F_net_d)
 
     n = 60
@@ -228,10 +227,10 @@ def test_damped_inverse_near_the_wrist_singularity_matches_its_svd_form():
     module's inverse is V diag(σᵢ/(σᵢ² + λ²)) Uᵀ with λ² = λ_max² (1 − (σ_min/σ₀)²), from
     numpy's SVD of J; above σ₀ it is J⁻¹."""
     g = params.make_gains(bar_grasps(), dls_lambda=0.05, sigma_threshold=0.02, dtype=jnp.float64)
-    a = arm.puma560(dtype=jnp.float64)
+    a = arm_dh.puma560(dtype=jnp.float64)
     for q5, damped in ((0.004, True), (0.8, False)):
         q = jnp.array([0.3, 0.8, -2.0, 0.4, q5, -0.2])
-        J = arm.body_jacobian(a, q)
+        J = a.body_jacobian(q)
         U, s, Vt = np.linalg.svd(np.asarray(J))
         s_min = float(arm.min_singular_value(J))
         np.testing.assert_allclose(s_min, s[-1], rtol=1e-9)
@@ -266,7 +265,7 @@ def test_free_hand_motion_is_damped_at_null_damping():
     assert np.abs(N_S @ rel).max() > 0.1  # the hands do move freely
     for c in (20.0, 55.0):
         g = params.make_gains(gs, null_damping=c, dtype=jnp.float64)
-        out, _ = law.object_module(g, OBJ, gs, random_state(rng, gs), meas, cmd, DT, G_WORLD)
+        out, _ = law.object_module(model(g, gs), random_state(rng, gs), meas, cmd)
         free = N_S @ (
             Wh.T @ np.asarray(out.Vdot_wrist_d).reshape(-1)
             + np.asarray(law._hand_map_rate_times_twist(gs, *offs, meas))
@@ -282,14 +281,14 @@ def test_arm_module_clips_each_torque_at_its_limit_and_flags_it():
     the unclipped M q̈_d + h + Jᵀ F_wd + friction (evaluated here) clipped to ±tau_max, the
     joints within their limit untouched, and ``saturated`` is raised."""
     g = params.make_gains(bar_grasps(), dtype=jnp.float64)
-    a = arm.puma560(dtype=jnp.float64)
+    a = arm_dh.puma560(dtype=jnp.float64)
     q = jnp.array([0.3, 0.8, -2.0, 0.4, 0.9, -0.2])
     qd = jnp.array([0.1, -0.2, 0.3, 0.0, 0.2, -0.1])
     Vdot_d = jnp.array([0.2, -0.1, 0.3, 0.5, 0.1, -0.4])
     F_d = jnp.array([0.0, 0.0, 400.0, 0.0, 0.0, 0.0])
     out = law.arm_module(g, a, q, qd, Vdot_d, F_d)
-    J = arm.body_jacobian(a, q)
-    tau = np.asarray(arm.mass_matrix(a, q) @ out.qdd_d + arm.bias(a, q, qd) + J.T @ F_d + arm.friction(a, qd, 1e-2))
+    J = a.body_jacobian(q)
+    tau = np.asarray(a.mass_matrix(q) @ out.qdd_d + a.bias(q, qd) + J.T @ F_d + arm.friction(a, qd, 1e-2))
     lim = np.asarray(a.tau_max)
     over = np.abs(tau) > lim
     assert over.any() and not over.all()

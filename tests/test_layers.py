@@ -128,7 +128,7 @@ def test_every_module_imports_downwards_only():
     ("module", "source", "expected"),
     [
         ("objimp_jax.law", "from objimp_jax.experiments import paper\n", "(core) imports objimp_jax.experiments.paper"),
-        ("objimp_jax.rollout", "def f():\n    from objimp_jax import cli\n", "(core) imports objimp_jax.cli"),
+        ("objimp_jax.mjx_loop", "def f():\n    from objimp_jax import cli\n", "(core) imports objimp_jax.cli"),
         ("objimp_jax.experiments.sweep", "import objimp_jax.tuning.tune\n", "(experiments) imports objimp_jax.tuning"),
         ("objimp_jax.tuning.tune", "from objimp_jax.cli import main\n", "(jobs) imports objimp_jax.cli"),
         ("objimp_jax.bench.run", "from experiments import paper\n", "by its folder name"),

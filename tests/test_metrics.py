@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from objimp_jax import grasp, metrics, rollout, se3
+from objimp_jax import grasp, metrics, records, se3
 
 
 def _world_wrenches(R_wg, S, f_S):
@@ -92,7 +92,7 @@ def _record(p_o, R_wo, p_w, F_true, F_cmd):
     one = lambda x: jnp.asarray(x)[None]  # noqa: E731
     z = lambda *s: jnp.zeros((1, *s))  # noqa: E731
     quat = se3.rot_to_quat(jnp.asarray(R_wo))
-    return rollout.Record(
+    return records.Record(
         t=z(), obj_pos=one(p_o), obj_quat=one(quat), obj_pos_cmd=one(p_o), obj_quat_cmd=one(quat),
         grasp_pos_w=one(p_w), grasp_wrench_w=one(F_true), grasp_wrench_cmd_w=one(F_cmd), env_wrench_w=z(6),
         scale=z(), q=z(k, 6), tau=z(k, 6), f_ext_hat_w=z(6), weld_gap=z(), in_contact=jnp.zeros(1, bool),
@@ -165,7 +165,7 @@ H = 0.01  # s between records of the hand-built series
 
 
 def _series_record(t, scale=None, force=None, squeeze=None, obj_pos=None, obj_pos_cmd=None, quat=None, quat_cmd=None):
-    """A two-hand :class:`~objimp_jax.rollout.Record` of a bar held at (0, ±0.5, 0) about its
+    """A two-hand :class:`~objimp_jax.records.Record` of a bar held at (0, ±0.5, 0) about its
     centre: each hand carries half of 5 N up, plus ``squeeze`` (T,) N along Y (internal);
     ``force`` (T,) the environment's vertical force, ``scale`` (T,) the scale's reading."""
     n = len(t)
@@ -178,7 +178,7 @@ def _series_record(t, scale=None, force=None, squeeze=None, obj_pos=None, obj_po
     if force is not None:
         env[:, 2] = force
     unit = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
-    return rollout.Record(
+    return records.Record(
         t=jnp.asarray(t), obj_pos=jnp.asarray(z(3) if obj_pos is None else obj_pos),
         obj_quat=jnp.asarray(unit if quat is None else quat),
         obj_pos_cmd=jnp.asarray(z(3) if obj_pos_cmd is None else obj_pos_cmd),
@@ -288,7 +288,7 @@ def _contact_record(t, squeeze_y, press):
     env[:, 2] = press
     quat = jnp.broadcast_to(jnp.asarray([1.0, 0.0, 0.0, 0.0]), (T, 4))
     z = lambda *s: jnp.zeros((T, *s))  # noqa: E731
-    return rollout.Record(
+    return records.Record(
         t=jnp.asarray(t), obj_pos=p_o, obj_quat=quat, obj_pos_cmd=p_o, obj_quat_cmd=quat, grasp_pos_w=p_w,
         grasp_wrench_w=jnp.asarray(F), grasp_wrench_cmd_w=z(2, 6), env_wrench_w=jnp.asarray(env),
         scale=jnp.asarray(press), q=z(2, 6), tau=z(2, 6), f_ext_hat_w=z(6), weld_gap=z(), in_contact=z() > 0,

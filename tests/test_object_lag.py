@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from objimp_jax import rollout
+from objimp_jax import c_loop, controller, mjx_loop
 from objimp_jax.experiments import paper
 from objimp_jax.plant import load_scene
 
@@ -21,11 +21,11 @@ N_WINDOWS = 12  # 20 ms of a figure-4 start: enough object ticks to see the lag
 def _run(lag):
     exp = paper.get("fig4")
     scene = load_scene(exp.scene, coulomb_scale=exp.coulomb_scale)
-    timing = rollout.Timing(22, 17, object_lag=lag)
-    ctrl = rollout.nominal_controller(scene, paper.make_gains(exp, scene, dtype=DTYPE), timing, DTYPE)
+    timing = controller.Timing(22, 17, object_lag=lag)
+    ctrl = controller.nominal_controller(scene, paper.make_gains(exp, scene, dtype=DTYPE), timing, DTYPE)
     task = paper.build_task(exp, scene, DTYPE)
-    mx, d0 = rollout.mjx_home(scene, DTYPE)
-    return jax.jit(rollout.make_mjx_rollout(scene, timing, N_WINDOWS))(mx, d0, ctrl, task), scene, ctrl, task
+    mx, d0 = mjx_loop.mjx_home(scene, DTYPE)
+    return jax.jit(mjx_loop.make_mjx_rollout(scene, timing, N_WINDOWS))(mx, d0, ctrl, task), scene, ctrl, task
 
 
 def test_the_object_lag_delays_what_the_arms_act_on_and_is_mjx_only():
@@ -36,6 +36,6 @@ def test_the_object_lag_delays_what_the_arms_act_on_and_is_mjx_only():
     dp = np.abs(np.asarray(now.records.obj_pos) - np.asarray(late.records.obj_pos)).max()
     assert dp < 5e-5 and not bool(late.diverged)
     with pytest.raises(ValueError, match="MJX loop only"):
-        rollout.run_c(scene, ctrl, task, rollout.Timing(22, 17, object_lag=1), N_WINDOWS)
+        c_loop.run_c(scene, ctrl, task, controller.Timing(22, 17, object_lag=1), N_WINDOWS)
     with pytest.raises(ValueError, match="0 or 1"):
-        rollout.Timing(22, 17, object_lag=2)
+        controller.Timing(22, 17, object_lag=2)

@@ -57,12 +57,12 @@ def test_atomic_writes_get_the_permissions_of_open(tmp_path, umask, mask):
 def test_the_jobs_tables_and_program_cache_follow_the_umask(tmp_path, umask, monkeypatch):
     import jax.numpy as jnp
 
-    from objimp_jax.experiments import batched
+    from objimp_jax.experiments import chunks, tables
 
     umask(0o027)
     cols = {"pass": np.array([True]), "diverged": np.array([False])}
-    assert batched.write_results(tmp_path, [{"kv": 20.0}], cols) == ["results.csv", "results.parquet"]
-    batched.save_chunk(tmp_path / "chunks" / "chunk_00000.npz", np.arange(1), {"x": np.ones(1)}, "f")
+    assert tables.write_results(tmp_path, [{"kv": 20.0}], cols) == ["results.csv", "results.parquet"]
+    chunks.save_chunk(tmp_path / "chunks" / "chunk_00000.npz", np.arange(1), {"x": np.ones(1)}, "f")
     monkeypatch.setenv("OBJIMP_CACHE_DIR", str(tmp_path / "cache"))
     programs.compile_program("mode-test", lambda x: x + 1, (jnp.ones(3),))
     cached = list((tmp_path / "cache" / "programs").glob("mode-test-*"))
@@ -187,6 +187,46 @@ def test_a_tampered_or_mismatched_cache_entry_is_refused_and_runs_nothing(tmp_pa
     _check(prog, args)
     programs.forget()
     assert programs.compile_program("tree-test", fn, args).source == "cache"  # the entry was written again
+
+
+@pytest.mark.parametrize("folder", ["cache", "cache/programs", "cache/xla"])
+def test_a_cache_folder_others_may_write_to_is_not_used(tmp_path, monkeypatch, folder):
+    """Its programs and XLA executables would run as the user: the cache is off, with a warning."""
+    import jax.numpy as jnp
+
+    monkeypatch.setenv("OBJIMP_CACHE_DIR", str(tmp_path / "cache"))
+    assert programs.cache_dir() == tmp_path / "cache"
+    (tmp_path / folder).mkdir(parents=True)
+    (tmp_path / folder).chmod(0o777)
+    with pytest.warns(UserWarning, match="writable by other users"):
+        assert programs.cache_dir() is None
+    prog = programs.compile_program(f"unsafe-{folder.count('/')}", lambda x: x + 1, (jnp.ones(3),))
+    assert prog.source == "traced" and not list((tmp_path / "cache").rglob("*.jaxexport"))
+    (tmp_path / folder).chmod(0o755)
+    assert programs.cache_dir() == tmp_path / "cache"
+
+
+def test_the_program_key_sees_static_array_contents_and_nothing_of_the_process():
+    """A pytree's static numpy fields key the program by content (an MJX model's are its
+    scene), and the key's bytes hold no object addresses (the same key in a new process)."""
+    import jax
+
+    from objimp_jax._pytree import pytree_dataclass, static_field
+
+    @pytree_dataclass
+    class Holder:
+        x: np.ndarray
+        table: tuple = static_field()
+
+    def key_of(table):
+        leaves, tree = jax.tree_util.tree_flatten(Holder(x=np.ones(2), table=table))
+        return programs.program_key("k", tree, leaves, {}, None), programs.structure_bytes(tree)
+
+    a, a_bytes = key_of((1, "b", 2.5))
+    assert key_of((1, "b", 2.5))[0] == a and key_of((1, "b", 2.0))[0] != a
+    assert b"0x" not in a_bytes
+    big = tuple(range(2000))  # repr of a long array would elide its middle
+    assert key_of(np.asarray(big)[None])[0] != key_of(np.asarray((*big[:1000], 7, *big[1001:]))[None])[0]
 
 
 def test_a_failed_write_leaves_nothing(tmp_path):

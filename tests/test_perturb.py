@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from objimp_jax import perturb, plant, rollout, se3
+from objimp_jax import controller, perturb, plant, se3
 from objimp_jax.experiments import paper
 
 
 @functools.cache
 def _scene():
-    return plant.load_scene("dual_bar")
+    return plant.load_scene("dual_bar", coulomb_scale=1.0)  # with its Coulomb friction
 
 
 @pytest.fixture(scope="module")
@@ -86,9 +86,9 @@ def test_com_shift_moves_the_plants_centre_of_mass_not_the_controllers(scene, mx
     np.testing.assert_allclose(xipos[b], xpos[b] + xmat[b] @ offset, atol=1e-12)
     # The controller is built from the scene: its object model is the nominal one.
     exp = paper.get("fig4")
-    ctrl = rollout.nominal_controller(scene, paper.make_gains(exp, scene), rollout.Timing(), jnp.float64)
-    np.testing.assert_array_equal(ctrl.obj.mass, scene.obj_params.mass)
-    np.testing.assert_array_equal(ctrl.obj.inertia, scene.obj_params.inertia)
+    ctrl = controller.nominal_controller(scene, paper.make_gains(exp, scene), controller.Timing(), jnp.float64)
+    np.testing.assert_array_equal(ctrl.obj.mass, scene.nominal.obj.mass)
+    np.testing.assert_array_equal(ctrl.obj.inertia, scene.nominal.obj.inertia)
 
 
 def _weld_error(m: mujoco.MjModel, qpos: np.ndarray, eq: int) -> np.ndarray:

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from objimp_jax import plant, rollout
+from objimp_jax import c_loop, controller, plant
 from objimp_jax.experiments import paper
 
 
@@ -45,13 +45,13 @@ def test_biased_sensors_move_the_controller_not_the_records():
     exp = dataclasses.replace(paper.get("fig4"), duration=0.1, move=dict(dp=(0.0, 0.0, 0.0), angle=0.0, t0=1.0, T=1.0))
     scene = plant.load_scene(exp.scene, coulomb_scale=0.0)
     timing = paper.timing_for(exp)
-    ctrl = rollout.nominal_controller(scene, paper.make_gains(exp, scene, dtype=jnp.float64), timing, jnp.float64)
+    ctrl = controller.nominal_controller(scene, paper.make_gains(exp, scene, dtype=jnp.float64), timing, jnp.float64)
     task = paper.build_task(exp, scene, jnp.float64)
     n = round(exp.duration / (timing.arm_every * scene.dt))
     bias = jnp.zeros((2, 6)).at[:, 2].set(2.0)
     noise = plant.SensorNoise(wrench_std=jnp.zeros(6), wrench_bias=bias, q_std=jnp.asarray(0.0))
-    clean = rollout.run_c(scene, ctrl, task, timing, n)
-    biased = rollout.run_c(scene, ctrl, task, timing, n, noise=noise, key=jax.random.PRNGKey(1))
+    clean = c_loop.run_c(scene, ctrl, task, timing, n)
+    biased = c_loop.run_c(scene, ctrl, task, timing, n, noise=noise, key=jax.random.PRNGKey(1))
     rec = jax.tree_util.tree_map(np.asarray, biased.records)
     fz = rec.grasp_wrench_w[:, :, 2].sum(axis=1)
     h = rec.t[1] - rec.t[0]
@@ -60,3 +60,27 @@ def test_biased_sensors_move_the_controller_not_the_records():
     np.testing.assert_allclose(fz[3:-1], 0.5 * (zdd[2:] + 9.81), atol=0.15)
     assert np.abs(fz - 0.5 * 9.81).max() > 0.5  # the bias did move the bar
     assert np.abs(np.asarray(biased.records.f_ext_hat_w - clean.records.f_ext_hat_w)).max() > 1.0
+
+
+def test_the_object_is_the_scenes_free_body_whatever_its_name():
+    """The object is found by its free joint: renamed (a plate called "plate"), the scene
+    resolves to the same addresses and nominal models; a second free body is refused."""
+    import mujoco
+
+    from objimp_jax.errors import ObjimpError
+    from objimp_jax.scenes import scene_path
+
+    spec = mujoco.MjSpec.from_file(str(scene_path("triple_rigid")))
+    ref = plant.scene_from_model("triple_rigid", spec.compile())
+    spec.body("bar").name = "plate"
+    spec.joint("bar_free").name = "plate_free"
+    renamed = plant.scene_from_model("renamed", spec.compile())
+    assert mujoco.mj_id2name(renamed.model, mujoco.mjtObj.mjOBJ_BODY, renamed.obj_body) == "plate"
+    assert (renamed.obj_body, renamed.obj_qpos_adr, renamed.obj_dof_adr) == (ref.obj_body, ref.obj_qpos_adr,
+                                                                              ref.obj_dof_adr)  # fmt: skip
+    for a, b in zip(jax.tree_util.tree_leaves(renamed.nominal), jax.tree_util.tree_leaves(ref.nominal), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    spec.worldbody.add_body(name="loose", pos=[0, 0, 2]).add_freejoint()
+    spec.body("loose").add_geom(size=[0.01, 0, 0])
+    with pytest.raises(ObjimpError, match="2 free joints; it needs exactly one"):
+        plant.scene_from_model("two_free", spec.compile())

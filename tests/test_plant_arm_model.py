@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from objimp_jax import arm, arm_mjcf, perturb
+from objimp_jax import arm_dh, arm_mjcf, perturb, xla_options
 from objimp_jax.errors import ObjimpError
 from objimp_jax.plant import load_scene, load_scene_file
 from objimp_jax.scenes import scene_path
@@ -24,13 +24,13 @@ pytestmark = pytest.mark.usefixtures("_x64")  # conftest.py
 def test_auto_takes_the_dh_model_where_it_is_the_arm(name, kind):
     scene = load_scene(name)
     assert scene.arm_model == kind
-    assert isinstance(scene.arm_params, arm.ArmParams if kind == "dh" else arm.MjcfArm)
+    assert isinstance(scene.nominal.arms, arm_dh.ArmParams if kind == "dh" else arm_mjcf.MjcfArm)
 
 
 def test_the_puma_scenes_load_with_mjcf_models_too():
     scene = load_scene("triple_mixed", arm_model="mjcf")
-    assert scene.arm_model == "mjcf" and scene.arm_params.tau_max.shape == (3, 6)
-    np.testing.assert_array_equal(np.asarray(scene.arm_params.tau_max[0]), arm.PUMA560_TAU_MAX)
+    assert scene.arm_model == "mjcf" and scene.nominal.arms.tau_max.shape == (3, 6)
+    np.testing.assert_array_equal(np.asarray(scene.nominal.arms.tau_max[0]), arm_dh.PUMA560_TAU_MAX)
 
 
 def test_a_bad_choice_or_file_is_refused(tmp_path):
@@ -59,7 +59,7 @@ def test_the_held_start_of_a_moved_grasp_is_the_same_with_either_model():
         grasp_pos=jnp.array([[0.004, 0.0, -0.003], [0.0, -0.002, 0.003]]),
         grasp_rot=jnp.array([[0.003, 0.0, 0.0], [0.0, 0.0, -0.004]]),
     )
-    opts = [arm_mjcf.compiler_options(s.arm_params) for s in scenes]  # XLA's level for the MJCF model only
+    opts = [xla_options.compiler_options(s.nominal.arms) for s in scenes]  # XLA's level for the MJCF model only
     q = [
         np.asarray(jax.jit(lambda p, s=s: perturb.held_home(s, jnp.asarray(s.home_qpos), p), compiler_options=o)(p))
         for s, o in zip(scenes, opts, strict=True)

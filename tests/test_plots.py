@@ -10,14 +10,14 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from objimp_jax import metrics
-from objimp_jax.experiments import batched, config, montecarlo, paper, plots, sweep
+from objimp_jax.experiments import config, montecarlo, paper, plots, sweep, tables
 
 DATA = pathlib.Path(__file__).resolve().parent / "data" / "fig4_trajectory.npz"
 
 
 def _free_cols(n: int = 3) -> dict[str, np.ndarray]:
     pos = np.array([[1e-5, 2e-5, 5e-4], [1e-5, 2e-5, 2e-3], [1e-5, 2e-5, 8e-4]])[:n]
-    return batched.flat_columns({
+    return tables.flat_columns({
         "pos_err_max_m": pos,
         "int_force_max_N": np.array([[0.1, 0.5, 0.1], [0.2, 1.5, 0.1], [0.1, 0.3, 0.1]])[:n],
         "rot_err_max_rad": np.array([1e-4, 2e-4, 3e-4])[:n],

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from objimp_jax import progress
-from objimp_jax.experiments import batched
+from objimp_jax.experiments import chunks
 
 
 class _Terminal(io.StringIO):
@@ -32,7 +32,7 @@ def stderr(monkeypatch):
 
 
 def _chunks(tmp_path):
-    return batched.run_chunks(tmp_path, 6, 2, lambda idx: {"v": idx * 1.0}, "montecarlo")
+    return chunks.run_chunks(tmp_path, 6, 2, lambda idx: {"v": idx * 1.0}, "montecarlo")
 
 
 def test_a_terminal_gets_one_bar_with_rate_and_eta(tmp_path, stderr):

@@ -152,7 +152,7 @@ def _fixture_result():
     """reproduce's result for the fixture's records (the metrics computed from them)."""
     import jax.numpy as jnp
 
-    from objimp_jax import rollout
+    from objimp_jax import records
     from objimp_jax.experiments import paper, reproduce
     from objimp_jax.plant import load_scene
 
@@ -160,11 +160,11 @@ def _fixture_result():
         data = {k: z[k] for k in z.files}
     n = len(data["t"])
     data.setdefault("grasp_wrench_cmd_w", np.zeros_like(data["grasp_wrench_w"]))  # fig4 commands no squeeze
-    fields = {f.name: jnp.asarray(data.get(f.name, np.zeros(n))) for f in dataclasses.fields(rollout.Record)}
-    out = rollout.Rollout(records=rollout.Record(**fields), diverged=jnp.asarray(False),
+    fields = {f.name: jnp.asarray(data.get(f.name, np.zeros(n))) for f in dataclasses.fields(records.Record)}
+    out = records.Rollout(records=records.Record(**fields), diverged=jnp.asarray(False),
                           near_singular=jnp.asarray(False), saturated=jnp.asarray(False))  # fmt: skip
     exp, scene = paper.get("fig4"), load_scene("dual_bar")
-    m = reproduce.experiment_metrics(exp, out, scene.grasps)
+    m = reproduce.experiment_metrics(exp, out, scene.nominal.grasps)
     return {"experiment": exp, "scene": scene, "rollout": out, "metrics": m, "engine": "c", "compile_s": 0.0,
             "run_s": 0.0}  # fmt: skip
 

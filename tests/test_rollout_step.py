@@ -1,4 +1,4 @@
-"""The closed loop's physics step: ``rollout.step`` computes the sensors only where they are
+"""The closed loop's physics step: ``mjx_loop.step`` computes the sensors only where they are
 read, and is otherwise ``mjx.step`` field for field."""
 
 from __future__ import annotations
@@ -9,17 +9,17 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from objimp_jax import rollout, solvers
+from objimp_jax import mjx_loop, solvers
 from objimp_jax.plant import load_scene
 
-pytestmark = pytest.mark.slow  # mjx.step and rollout.step compiled
+pytestmark = pytest.mark.slow  # mjx.step and mjx_loop.step compiled
 
 
 @pytest.fixture(scope="module")
 def held_bar():
     """The dual-arm bar scene, one step into a held start with torques that move it."""
     scene = load_scene("dual_bar", coulomb_scale=0.0)
-    mx, d0 = rollout.mjx_home(scene, jnp.float64)
+    mx, d0 = mjx_loop.mjx_home(scene, jnp.float64)
     rng = np.random.default_rng(0)
     d0 = d0.replace(ctrl=jnp.asarray(rng.normal(0.0, 5.0, scene.model.nu)), qvel=d0.qvel + 0.01)
     # In the dtypes a step gives (some index fields widen), as the closed loop carries it:
@@ -37,7 +37,7 @@ def test_step_with_sensors_is_mjx_step_field_for_field(held_bar):
     _scene, mx, d = held_bar
     quiet = solvers.apply_options(mx, {"disable": ["sensor"]})
     ref = _fields(jax.jit(mjx.step)(mx, d))
-    new = _fields(jax.jit(rollout.step)(mx, quiet, d, jnp.asarray(True)))
+    new = _fields(jax.jit(mjx_loop.step)(mx, quiet, d, jnp.asarray(True)))
     assert ref.keys() == new.keys()
     for k in ref:
         np.testing.assert_allclose(new[k], ref[k], rtol=0, atol=1e-12, err_msg=k)
@@ -48,7 +48,7 @@ def test_step_without_sensors_keeps_the_last_readings_and_the_same_state(held_ba
     _scene, mx, d = held_bar
     quiet = solvers.apply_options(mx, {"disable": ["sensor"]})
     ref = _fields(jax.jit(mjx.step)(mx, d))
-    new = _fields(jax.jit(rollout.step)(mx, quiet, d, jnp.asarray(False)))
+    new = _fields(jax.jit(mjx_loop.step)(mx, quiet, d, jnp.asarray(False)))
     np.testing.assert_array_equal(new[".sensordata"], np.asarray(d.sensordata))
     assert not np.allclose(ref[".sensordata"], np.asarray(d.sensordata))  # the step did change them
     # The acceleration sensors' own by-products (body accelerations and interaction forces of
@@ -64,6 +64,6 @@ def test_skipping_sensors_is_a_branch_under_vmap(held_bar):
     _scene, mx, d = held_bar
     quiet = solvers.apply_options(mx, {"disable": ["sensor"]})
     batch = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), d)
-    f = jax.vmap(rollout.step, in_axes=(None, None, 0, None))
+    f = jax.vmap(mjx_loop.step, in_axes=(None, None, 0, None))
     text = jax.jit(f).lower(mx, quiet, batch, jnp.asarray(False)).as_text()
     assert "stablehlo.case" in text or "stablehlo.if" in text

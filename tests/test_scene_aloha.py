@@ -12,11 +12,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from objimp_jax import arm, grasp
-from objimp_jax.arm_mjcf import jit as mjcf_jit  # XLA's level for MJCF arm models
+from objimp_jax import grasp
+from objimp_jax.arm_mjcf import MjcfArm
 from objimp_jax.errors import ObjimpError
 from objimp_jax.plant import load_scene
 from objimp_jax.scenes import build_aloha, known_scenes, scene_path
+from objimp_jax.xla_options import jit as mjcf_jit  # XLA's level for MJCF arm models
 
 ALOHA = ("aloha_bar", "aloha_scale")
 SIDES = ("left", "right")
@@ -31,12 +32,12 @@ pytestmark = pytest.mark.usefixtures("_x64")  # conftest.py
 
 @pytest.fixture(scope="module", params=ALOHA)
 def scene(request, _x64):
-    return load_scene(request.param)
+    return load_scene(request.param, coulomb_scale=1.0)
 
 
 @pytest.fixture(scope="module")
 def bar_scene(_x64):
-    return load_scene("aloha_bar")
+    return load_scene("aloha_bar", coulomb_scale=1.0)
 
 
 @pytest.fixture(scope="module")
@@ -44,8 +45,8 @@ def arm_terms():
     """One compiled function: one arm's model at one state (h at q̇ = 0 is gravity)."""
 
     def f(a, q, qd):
-        J, jd, M, h = arm.dynamics_terms(a, q, qd)
-        R, p = arm.fk(a, q)
+        J, jd, M, h = a.dynamics_terms(q, qd)
+        R, p = a.fk(q)
         return dict(J=J, jd=jd, M=M, h=h, R=R, p=p)
 
     return mjcf_jit(f)
@@ -59,7 +60,7 @@ def _home(m: mujoco.MjModel) -> mujoco.MjData:
 
 
 def _arm(scene, i):
-    return jax.tree_util.tree_map(lambda x: x[i], scene.arm_params)
+    return jax.tree_util.tree_map(lambda x: x[i], scene.nominal.arms)
 
 
 _NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
@@ -88,11 +89,11 @@ def test_the_scene_comparison_tells_a_moved_number_from_rounding():
 
 def test_scenes_are_known_and_load_with_mjcf_arm_models(scene):
     assert set(ALOHA) | {"vx300s"} <= set(known_scenes())
-    assert scene.arm_model == "mjcf" and isinstance(scene.arm_params, arm.MjcfArm)
-    assert scene.k == 2 and scene.grasps.kinds == (grasp.RIGID, grasp.RIGID)
+    assert scene.arm_model == "mjcf" and isinstance(scene.nominal.arms, MjcfArm)
+    assert scene.k == 2 and scene.nominal.grasps.kinds == (grasp.RIGID, grasp.RIGID)
     assert [a.prefix for a in scene.arms] == ["left_", "right_"]
-    np.testing.assert_allclose(np.asarray(scene.arm_params.tau_max), np.stack([TAU_MAX] * 2))
-    assert float(scene.obj_params.mass) == build_aloha.BAR_MASS
+    np.testing.assert_allclose(np.asarray(scene.nominal.arms.tau_max), np.stack([TAU_MAX] * 2))
+    assert float(scene.nominal.obj.mass) == build_aloha.BAR_MASS
     assert (scene.scale_adr >= 0) == (scene.name == "aloha_scale")
 
 
@@ -177,7 +178,7 @@ def test_gravity_at_home_is_held_within_the_torque_limits(scene, arm_terms):
     still (ctrl = those torques, 0.2 s) with each sensor reading half the weight."""
     m = scene.model
     d = _home(m)
-    weight = float(scene.obj_params.mass) * 9.81
+    weight = float(scene.nominal.obj.mass) * 9.81
     ctrl = np.zeros(m.nu)
     for i, a in enumerate(scene.arms):
         q = jnp.asarray(scene.home_qpos[a.qpos_adr])
@@ -201,7 +202,7 @@ def test_gravity_at_home_is_held_within_the_torque_limits(scene, arm_terms):
 
 
 def test_the_bar_starts_clear_of_the_scale_and_only_they_can_touch():
-    m = load_scene("aloha_scale").model
+    m = load_scene("aloha_scale", coulomb_scale=1.0).model
     d = _home(m)
     assert d.ncon == 0
     pad, bar = m.geom("scale_pad_geom").id, m.geom("bar_geom").id

@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from objimp_jax import arm, cli, grasp, metrics, plant, rollout, se3
+from objimp_jax import arm, c_loop, cli, controller, grasp, metrics, plant, records, se3
 from objimp_jax.errors import ObjimpError
 from objimp_jax.experiments import paper
 from objimp_jax.plant import load_scene, scene_from_model
@@ -52,23 +52,23 @@ def _home(m: mujoco.MjModel) -> mujoco.MjData:
 def test_grasp_types_come_from_the_scene(name):
     scene = load_scene(name)
     assert scene.k == 3
-    assert scene.grasps.kinds == KINDS[name]
-    assert scene.grasps.d == sum({"rigid": 6, "point": 3, "frictionless": 1}[kd] for kd in KINDS[name])
-    assert float(scene.obj_params.mass) == pytest.approx(PLATE_MASS)
+    assert scene.nominal.grasps.kinds == KINDS[name]
+    assert scene.nominal.grasps.d == sum({"rigid": 6, "point": 3, "frictionless": 1}[kd] for kd in KINDS[name])
+    assert float(scene.nominal.obj.mass) == pytest.approx(PLATE_MASS)
     # Grasp points on the rim, 120 degrees apart.
-    p = np.asarray(scene.grasps.p_obj_grasp)
+    p = np.asarray(scene.nominal.grasps.p_obj_grasp)
     np.testing.assert_allclose(np.linalg.norm(p, axis=1), PLATE_RADIUS, rtol=1e-12)
     np.testing.assert_allclose(p.sum(axis=0), 0.0, atol=1e-12)
 
 
 def test_frictionless_normal_points_into_the_plate_along_the_radius():
     scene = load_scene("triple_frictionless")
-    i = scene.grasps.kinds.index("frictionless")
-    n_obj = np.asarray(scene.grasps.R_obj_grasp[i]) @ np.asarray(scene.grasps.normals[i])
-    p = np.asarray(scene.grasps.p_obj_grasp[i])
+    i = scene.nominal.grasps.kinds.index("frictionless")
+    n_obj = np.asarray(scene.nominal.grasps.R_obj_grasp[i]) @ np.asarray(scene.nominal.grasps.normals[i])
+    p = np.asarray(scene.nominal.grasps.p_obj_grasp[i])
     np.testing.assert_allclose(n_obj, -p / np.linalg.norm(p), atol=1e-12)
     # S of that grasp: force along the normal only, no moment.
-    S_i = scene.grasps.S_blocks[i]
+    S_i = scene.nominal.grasps.S_blocks[i]
     assert S_i.shape == (6, 1)
     np.testing.assert_allclose(S_i[3:], 0.0)
 
@@ -82,7 +82,7 @@ def test_home_is_constraint_free_and_well_conditioned(name):
     assert np.abs(d.efc_pos[is_eq]).max() < EQ_TOL
     for i, a in enumerate(scene.arms):
         q = d.qpos[a.qpos_adr]
-        J = arm.body_jacobian(jax.tree_util.tree_map(lambda x, i=i: x[i], scene.arm_params), jnp.asarray(q))
+        J = jax.tree_util.tree_map(lambda x, i=i: x[i], scene.nominal.arms).body_jacobian(jnp.asarray(q))
         # The tool-frame Jacobian: its smallest singular value is not the wrist centre's,
         # but it vanishes at the same singularities.
         assert float(arm.min_singular_value(J)) > 0.1
@@ -95,7 +95,7 @@ def test_home_is_constraint_free_and_well_conditioned(name):
 def test_statics_weight_shared_by_three_hands(name):
     """Each arm holds its own weight and pushes a third of the plate's up at its ft point:
     nothing moves and each sensor reads that third (no moment through a point contact)."""
-    m = load_scene(name).model
+    m = load_scene(name, coulomb_scale=1.0).model
     d = _home(m)
     n_arm = 18
     share = PLATE_MASS * 9.81 / 3
@@ -293,10 +293,10 @@ def _all_types_run(experiment: str = "tri-frictionless", push_ramp: float | None
     scene = _all_types_scene()
     timing = paper.timing_for(exp)
     gains = paper.make_gains(exp, scene, dtype=jnp.float64, **({} if pi else dict(int_kp=0.0, int_ki=0.0)))
-    ctrl = rollout.nominal_controller(scene, gains, timing, jnp.float64)
+    ctrl = controller.nominal_controller(scene, gains, timing, jnp.float64)
     task = paper.build_task(exp, scene, jnp.float64)
     n = round(exp.duration / (timing.arm_every * scene.dt))
-    return scene, task, rollout.run_c(scene, ctrl, task, timing, n)
+    return scene, task, c_loop.run_c(scene, ctrl, task, timing, n)
 
 
 @functools.cache
@@ -308,10 +308,10 @@ def _all_types_short_run():
     exp = shared.experiment("tri-frictionless")
     scene = _all_types_scene()
     timing = paper.timing_for(exp)
-    ctrl = rollout.nominal_controller(scene, paper.make_gains(exp, scene, dtype=jnp.float64), timing, jnp.float64)
+    ctrl = controller.nominal_controller(scene, paper.make_gains(exp, scene, dtype=jnp.float64), timing, jnp.float64)
     task = paper.build_task(exp, scene, jnp.float64)
     n = round(exp.duration / (timing.arm_every * scene.dt))
-    return scene, task, rollout.run_c(scene, ctrl, task, timing, n)
+    return scene, task, c_loop.run_c(scene, ctrl, task, timing, n)
 
 
 @pytest.mark.slow
@@ -320,7 +320,7 @@ def test_law_holds_the_plate_with_every_grasp_type():
     figure 4's bounds (internal force of the transmitted components), and each contact
     passes only what its type allows (wrist sensors)."""
     scene, task, out = _all_types_short_run()
-    assert scene.grasps.kinds == ("rigid", "point", "frictionless")
+    assert scene.nominal.grasps.kinds == ("rigid", "point", "frictionless")
     assert not bool(out.diverged) and not bool(out.saturated)
     m = metrics.free_motion_metrics(out.records)
     assert np.all(np.asarray(m["pos_err_max_m"]) < metrics.POS_ERR_BOUND)
@@ -333,27 +333,27 @@ def test_law_holds_the_plate_with_every_grasp_type():
     # No internal force commanded: the recorded command is zero, so the metric is the
     # split of the true wrenches (tests/test_metrics.py).
     np.testing.assert_array_equal(np.asarray(rec.grasp_wrench_cmd_w), 0.0)
-    ref = transmitted_internal_force(scene.grasps, rec)
+    ref = transmitted_internal_force(scene.nominal.grasps, rec)
     assert np.abs(ref).max() < metrics.INT_FORCE_BOUND
     # The metric's split of the transmitted components (at the actual pose, reported in
     # world axes) has the same size per grasp as the reference's; the six-axis split
     # counts more (the weight the frictionless hand cannot carry).
-    got = np.asarray(metrics.internal_series(rec, scene.grasps))  # (T, k, 6)
-    comp = np.split(ref, np.cumsum(scene.grasps.dims)[:-1], axis=1)
+    got = np.asarray(metrics.internal_series(rec, scene.nominal.grasps))  # (T, k, 6)
+    comp = np.split(ref, np.cumsum(scene.nominal.grasps.dims)[:-1], axis=1)
     for i, c in enumerate(comp):
         np.testing.assert_allclose(np.linalg.norm(got[:, i], axis=1), np.linalg.norm(c, axis=1), atol=2e-3)
     assert np.abs(np.asarray(metrics.internal_series(rec))[..., :3]).max() > 2 * np.abs(got[..., :3]).max()
-    m_t = metrics.free_motion_metrics(rec, grasps=scene.grasps)
+    m_t = metrics.free_motion_metrics(rec, grasps=scene.nominal.grasps)
     assert bool(m_t["pass_int_force"]) and float(np.max(m_t["int_force_max_N"])) < metrics.INT_FORCE_BOUND
     f_w = np.asarray(rec.grasp_wrench_w[:, :, :3])
     # Point contact (b): no moment about it, and while the plate is held still (before the
     # move) it carries the share of the weight that the law's distribution gives it: the
     # minimum-norm transmitted components (Q = I) of the plate's weight, m g up.
     assert np.abs(np.asarray(rec.grasp_wrench_w[:, 1, 3:])).max() < 1e-3
-    W_S = np.asarray(grasp.grasp_matrix(scene.grasps))
+    W_S = np.asarray(grasp.grasp_matrix(scene.nominal.grasps))
     f_share = np.linalg.pinv(W_S) @ np.array([0.0, 0.0, PLATE_MASS * 9.81, 0.0, 0.0, 0.0])
     b = slice(6, 9)  # b's three force components, grasp axes
-    share_b = np.asarray(scene.grasps.R_obj_grasp[1]) @ f_share[b]  # plate axes = world axes at home
+    share_b = np.asarray(scene.nominal.grasps.R_obj_grasp[1]) @ f_share[b]  # plate axes = world axes at home
     still = (np.asarray(rec.t) > 0.005) & (np.asarray(rec.t) < 0.045)
     assert share_b[2] > 0.2 * PLATE_MASS * 9.81  # a real share, not a token one
     np.testing.assert_allclose(f_w[still, 1], np.broadcast_to(share_b, (still.sum(), 3)), atol=SHARE_TOL)
@@ -363,7 +363,7 @@ def test_law_holds_the_plate_with_every_grasp_type():
     # at the start-up transient's first tick, 3.2e-3 N from 20 ms until the move at 50 ms,
     # then up to 0.195 N while the plate accelerates at up to 3.84 m/s² (0.05 kg times that
     # is 0.192 N) and 0.07-0.09 N after it, the hand still sliding to its grasp point.
-    n_w = np.asarray(scene.grasps.R_obj_grasp[2]) @ np.asarray(scene.grasps.normals[2])  # plate level
+    n_w = np.asarray(scene.nominal.grasps.R_obj_grasp[2]) @ np.asarray(scene.nominal.grasps.normals[2])  # plate level
     push = f_w[:, 2] @ n_w
     tangential = np.linalg.norm(f_w[:, 2] - np.outer(push, n_w), axis=1)
     t = np.asarray(rec.t)
@@ -389,7 +389,7 @@ def test_regression_frictionless_push_settles_at_two_thirds_of_its_command(pi):
     internal-force PI on and off alike); the recorded command is the 5 N push, and the
     internal-force metric, its error, is near zero while the true internal force is 10/3 N."""
     scene, task, out = _all_types_run("tri-frictionless-push", PUSH_RAMP_S, pi)
-    gs = scene.grasps
+    gs = scene.nominal.grasps
     N = np.asarray(grasp.null_projector(grasp.grasp_matrix(gs), jnp.ones(gs.d)))
     f_d = np.asarray(task.f_int_d)
     np.testing.assert_array_equal(f_d[:-1], 0.0)
@@ -424,28 +424,28 @@ def test_regression_frictionless_hand_sliding_along_its_contact_is_no_divergence
     scene = load_scene("triple_frictionless")
     exp = paper.get("tri-frictionless-push")
     gains = paper.make_gains(exp, scene, dtype=jnp.float64)
-    ctrl = rollout.nominal_controller(scene, gains, paper.timing_for(exp), jnp.float64)
+    ctrl = controller.nominal_controller(scene, gains, paper.timing_for(exp), jnp.float64)
     task = paper.build_task(exp, scene, jnp.float64)
-    d = rollout.home_data(scene)
+    d = plant.home_data(scene)
     s = plant.sense(scene, jnp.asarray(d.qpos), jnp.asarray(d.qvel), jnp.asarray(d.sensordata))
-    cs = rollout.init_controller_state(ctrl, task)
+    cs = controller.init_controller_state(ctrl, task)
     c, a = scene.arms[2], scene.arms[0]
     R_g = d.site_xmat[c.grasp_site].reshape(3, 3)
-    n_w = R_g @ np.asarray(scene.grasps.normals[2])
+    n_w = R_g @ np.asarray(scene.nominal.grasps.normals[2])
     t_w = np.cross(n_w, [0.0, 0.0, 1.0])
 
     def gap(arm, offset):
         xpos = d.site_xpos.copy()
         xpos[arm.ft_site] = xpos[arm.grasp_site] + offset
-        rec = rollout.record(scene, task, cs, s, jnp.asarray(xpos), jnp.asarray(d.site_xmat), jnp.asarray(0.0))
+        rec = records.record(scene, task, cs, s, jnp.asarray(xpos), jnp.asarray(d.site_xmat), jnp.asarray(0.0))
         return float(rec.weld_gap), rec
 
     slid, rec = gap(c, 0.02 * t_w + 0.015 * np.array([0.0, 0.0, 1.0]) + 1e-4 * n_w)
     assert slid == pytest.approx(1e-4, abs=1e-12)
-    assert not bool(rollout._diverged(jnp.asarray(d.qpos), jnp.asarray(d.qvel), rec))
+    assert not bool(records.diverged(jnp.asarray(d.qpos), jnp.asarray(d.qvel), rec))
     opened, rec = gap(c, 0.02 * n_w)
     assert opened == pytest.approx(0.02, abs=1e-12)
-    assert bool(rollout._diverged(jnp.asarray(d.qpos), jnp.asarray(d.qvel), rec))
+    assert bool(records.diverged(jnp.asarray(d.qpos), jnp.asarray(d.qvel), rec))
     assert gap(a, 0.02 * t_w)[0] == pytest.approx(0.02, abs=1e-12)
 
 

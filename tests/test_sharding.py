@@ -19,7 +19,7 @@ SCRIPT = textwrap.dedent(
     import jax, jax.numpy as jnp, numpy as np
     jax.config.update("jax_enable_x64", True)
     assert len(jax.local_devices()) == 4, jax.local_devices()
-    from objimp_jax import grasp, law, objects, params, rollout
+    from objimp_jax import grasp, law, objects, params, sharding
     I3 = np.eye(3)
     gs = grasp.make_grasp_set(("rigid", "rigid"), np.stack([I3, I3]), np.array([[0, -0.49, 0], [0, 0.49, 0]]))
     g = params.make_gains(gs, dtype=jnp.float64)
@@ -35,17 +35,17 @@ SCRIPT = textwrap.dedent(
                       f_int_d=jnp.zeros(12), r_obj_contact=jnp.zeros(3))
     st = law.init_object_state(gs, jnp.float64)
     def one(m):
-        return law.object_module(g, obj, gs, st, m, cmd, 0.0022, jnp.array([0, 0, -9.81]))[0].F_wrist_d
+        return law.object_module(law.LawModel(g, obj, gs, jnp.array([0, 0, -9.81]), 0.0022), st, m, cmd)[0].F_wrist_d
 
     f = jax.jit(jax.vmap(one))
     plain = f(meas)
-    sharded_in = rollout.shard_worlds(meas)
+    sharded_in = sharding.shard_worlds(meas)
     assert len(sharded_in.V_obj.sharding.device_set) == 4
     sharded = f(sharded_in)
     assert len(sharded.sharding.device_set) == 4
     np.testing.assert_allclose(np.asarray(sharded), np.asarray(plain), atol=1e-12)
     try:
-        rollout.shard_worlds(jax.tree_util.tree_map(lambda x: x[:6], meas))
+        sharding.shard_worlds(jax.tree_util.tree_map(lambda x: x[:6], meas))
     except ValueError as e:
         assert "multiple of the 4 devices" in str(e)
     else:
@@ -61,30 +61,30 @@ ROLLOUT_SCRIPT = textwrap.dedent(
     jax.config.update("jax_enable_x64", True)
     assert len(jax.local_devices()) == 4, jax.local_devices()
     from objimp_jax.experiments import paper
-    from objimp_jax import plant, rollout
+    from objimp_jax import controller, mjx_loop, plant, sharding
     exp = paper.get("fig4")
     scene = plant.load_scene(exp.scene)
     timing = paper.timing_for(exp)
-    dt = jnp.float64
-    ctrl = rollout.nominal_controller(scene, paper.make_gains(exp, scene, dtype=dt), timing, dt)
-    task = paper.build_task(exp, scene, dt)
-    mx, d0 = rollout.mjx_home(scene, dt)
-    run = rollout.make_mjx_rollout(scene, timing, 3)
+    dtype = jnp.float64
+    ctrl = controller.nominal_controller(scene, paper.make_gains(exp, scene, dtype=dtype), timing, dtype)
+    task = paper.build_task(exp, scene, dtype)
+    mx, d0 = mjx_loop.mjx_home(scene, dtype)
+    run = mjx_loop.make_mjx_rollout(scene, timing, 3)
 
     def one(s):  # a world: the controller believes the bar's mass is s times what it is
         out = run(mx, d0, ctrl.replace(obj=ctrl.obj.replace(mass=ctrl.obj.mass * s)), task)
         return out.records.obj_pos, out.records.grasp_wrench_w, out.records.tau
 
     f = jax.jit(jax.vmap(one))
-    s = jnp.asarray([0.8, 0.9, 1.1, 1.2], dt)
+    s = jnp.asarray([0.8, 0.9, 1.1, 1.2], dtype)
     from objimp_jax.programs import FAST_COMPILER_OPTIONS as fast  # compile time
     # One program for worlds spread over the 4 devices, run twice: the worlds in order, and
     # rolled by one device (each world on another device, beside other worlds).
-    ss = rollout.shard_worlds(s)
+    ss = sharding.shard_worlds(s)
     exe = f.lower(ss).compile(compiler_options=fast)
     placed = exe(ss)
     assert len(placed[0].sharding.device_set) == 4
-    moved = exe(rollout.shard_worlds(jnp.roll(s, 1)))
+    moved = exe(sharding.shard_worlds(jnp.roll(s, 1)))
     # each device simulated its own world: world i's results come back where it was sent,
     # whichever device ran it
     for a, b in zip(placed, moved):

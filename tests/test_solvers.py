@@ -9,7 +9,7 @@ import pathlib
 import jax.numpy as jnp
 import pytest
 
-from objimp_jax import rollout, solvers
+from objimp_jax import mjx_loop, solvers
 from objimp_jax.bench import solver_check as sc
 from objimp_jax.errors import ObjimpError
 from objimp_jax.experiments import paper
@@ -19,7 +19,7 @@ RESULTS = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "results"
 
 
 def test_a_setting_sets_the_solver_options_and_an_unknown_one_is_refused():
-    mx, _ = rollout.mjx_home(load_scene("dual_bar", coulomb_scale=0.0), jnp.float64)
+    mx, _ = mjx_loop.mjx_home(load_scene("dual_bar", coulomb_scale=0.0), jnp.float64)
     assert solvers.solver_settings(mx)["iterations"] == 100 and solvers.solver_settings(mx)["ls_iterations"] == 50
     one = solvers.solver_settings(solvers.apply_solver(mx, "newton1"))
     assert (one["iterations"], one["ls_iterations"]) == (1, 1)

@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 import shared
 
-from objimp_jax.experiments import batched, config, montecarlo, sweep
+from objimp_jax import runtime
+from objimp_jax.experiments import config, montecarlo, sweep, tables
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("dual_bar")]
 
@@ -152,7 +153,7 @@ def test_replay_is_its_monte_carlo_world(mc_run, tmp_path, capsys):
     out = tmp_path / "replay"
     assert cli.main(["replay", str(out_a / "worst_1.json"), "--out", str(out)]) == 0
     doc = json.loads((out / "metrics.json").read_text())
-    got = batched.flat_columns({k: np.asarray([v]) for k, v in doc["metrics"].items()})
+    got = tables.flat_columns({k: np.asarray([v]) for k, v in doc["metrics"].items()})
     assert set(got) == set(worst["metrics"]) - {"pass"}
     for k, v in worst["metrics"].items():
         if k == "pass":
@@ -255,16 +256,14 @@ def test_zero_latency_is_the_rollout_without_latency(tmp_path):
 
 def test_latency_delays_the_torques(tmp_path):
     cfg = _mc(NO_LATENCY)
-    with batched.precision("float64") as dtype:
+    with runtime.precision("float64") as dtype:
         runner = montecarlo.make_runner(cfg, dtype)
         draw = montecarlo.sample_world(cfg, runner.scene.k, 0)
-        ctrls, plants, noise, keys, _, _ = montecarlo.world_batch(
-            cfg, runner, runner.controller(), [draw, draw], [0, 1]
-        )
+        worlds = montecarlo.world_batch(cfg, runner, runner.controller(), [draw, draw], [0, 1])
         n = runner.n_windows
 
         def run(delay, jitter):
-            return runner(ctrls, plants, noise, keys, np.asarray(delay), np.asarray(jitter))
+            return runner(runner.worlds(worlds.ctrl, worlds.plants, worlds.noise, worlds.key, delay, jitter))
 
         zero = run([0, 0], np.zeros((2, n)))
         # A delay of 5 steps is a jitter of +5 in every window; lags clip to the window.

@@ -9,12 +9,12 @@ import csv
 import numpy as np
 import pytest
 
-from objimp_jax.experiments import batched
+from objimp_jax.experiments import tables
 
 
 def _table():
     params = [{"kp": (1000.0, 1600.0), "object_mass_scale": 0.8}, {"kp": (1500.0, 1600.0), "object_mass_scale": 1.2}]
-    cols = batched.flat_columns(
+    cols = tables.flat_columns(
         {
             "pos_err_max_m": np.array([[1e-4, 2e-4, 3e-4], [4e-4, 5e-4, 6e-4]]),
             "pass_pos_err": np.array([True, False]),
@@ -28,7 +28,7 @@ def _table():
 def test_csv_and_parquet_hold_the_same_rows(tmp_path):
     pq = pytest.importorskip("pyarrow.parquet")
     params, cols = _table()
-    assert batched.write_results(tmp_path, params, cols) == ["results.csv", "results.parquet"]
+    assert tables.write_results(tmp_path, params, cols) == ["results.csv", "results.parquet"]
     with (tmp_path / "results.csv").open() as f:
         rows = list(csv.DictReader(f))
     t = pq.read_table(tmp_path / "results.parquet").to_pydict()
@@ -54,7 +54,7 @@ def test_without_pyarrow_only_csv_is_written(tmp_path, monkeypatch):
 
     monkeypatch.setattr(builtins, "__import__", no_pyarrow)
     params, cols = _table()
-    assert batched.write_results(tmp_path, params, cols) == ["results.csv"]
+    assert tables.write_results(tmp_path, params, cols) == ["results.csv"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["results.csv"]
 
 
@@ -68,14 +68,14 @@ def test_a_vector_gain_is_one_numeric_column_per_component(tmp_path):
     pq = pytest.importorskip("pyarrow.parquet")
     from objimp_jax.plant import load_scene
 
-    grasps = load_scene("dual_bar").grasps  # two rigid grasps: d = 12
+    grasps = load_scene("dual_bar").nominal.grasps  # two rigid grasps: d = 12
     six = (1500.0, 1500.0, 1400.0, 1600.0, 1600.0, 1500.0)
     params = [
         {"kp": six, "kv": 20.0, "q_weights": (1.0, 2.0), "int_kp": tuple(0.1 * (i + 1) for i in range(12))},
         {"kp": six[::-1], "kv": 25.0, "q_weights": (2.0, 1.0), "int_kp": tuple(0.2 for _ in range(12))},
     ]
     cols = {"pass": np.array([True, False]), "diverged": np.array([False, False])}
-    batched.write_results(tmp_path, params, cols, grasps)
+    tables.write_results(tmp_path, params, cols, grasps)
     header, *rows = _csv_rows(tmp_path / "results.csv")
     kp = [f"kp_{a}" for a in ("x", "y", "z", "rx", "ry", "rz")]
     assert header[:6] == kp and header[6] == "kv" and header[7:9] == ["q_weights_arm1", "q_weights_arm2"]
@@ -94,7 +94,7 @@ def test_gains_given_in_several_forms_are_spread_to_the_full_one():
     from objimp_jax import params
     from objimp_jax.plant import load_scene
 
-    grasps = load_scene("dual_bar").grasps
+    grasps = load_scene("dual_bar").nominal.grasps
     cols = params.gain_columns("kp", [1500.0, (1400.0, 1600.0), (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)])
     assert list(cols) == ["x", "y", "z", "rx", "ry", "rz"]
     np.testing.assert_array_equal(cols["z"], [1500.0, 1400.0, 3.0])

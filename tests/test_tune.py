@@ -81,9 +81,9 @@ def test_the_margin_form_keeps_a_met_bound_in_the_gradient_where_the_peak_form_d
 
 
 def test_space_maps_theta_to_gains_and_back(scene):
-    g0 = params.make_gains(scene.grasps, kp=(100.0, 200.0), kv=2.0, int_kp=0.0, int_ki=0.5, q_weights=(1.0, 3.0),
-                           dtype=jnp.float64)  # fmt: skip
-    sp = space.make_space(["kp_trans", "kv", "int_kp", "int_ki", "q_weights"], scene.grasps)
+    g0 = params.make_gains(scene.nominal.grasps, kp=(100.0, 200.0), kv=2.0, int_kp=0.0, int_ki=0.5,
+                           q_weights=(1.0, 3.0), dtype=jnp.float64)  # fmt: skip
+    sp = space.make_space(["kp_trans", "kv", "int_kp", "int_ki", "q_weights"], scene.nominal.grasps)
     assert sp.size == 1 + 6 + 1 + 1 + 2 and len(sp.labels()) == sp.size
     th = sp.theta_of(g0)
     assert np.isclose(np.exp(th[0]), 100.0) and np.isclose(np.exp(th[-2:]), [1.0, 3.0]).all()
@@ -94,7 +94,7 @@ def test_space_maps_theta_to_gains_and_back(scene):
     np.testing.assert_allclose(sp.theta_of(g2), th2, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(np.asarray(g2.kp[3:]), 200.0)  # untouched entries stay
     np.testing.assert_allclose(np.asarray(g2.int_limit), np.asarray(g0.int_limit))
-    rebuilt = params.make_gains(scene.grasps, **space.gains_kwargs(g2), dtype=jnp.float64)
+    rebuilt = params.make_gains(scene.nominal.grasps, **space.gains_kwargs(g2), dtype=jnp.float64)
     for a, b in zip(jax.tree_util.tree_leaves(rebuilt), jax.tree_util.tree_leaves(g2), strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12)
 
@@ -110,12 +110,12 @@ def test_space_maps_theta_to_gains_and_back(scene):
 )
 def test_space_refuses_bad_names(scene, names, match):
     with pytest.raises(ObjimpError, match=match):
-        space.make_space(names, scene.grasps)
+        space.make_space(names, scene.nominal.grasps)
 
 
 def test_kp_trans_and_kp_rot_can_be_tuned_together(scene):
-    sp = space.make_space(["kp_trans", "kp_rot"], scene.grasps)
-    g = sp.gains(jnp.log(jnp.array([10.0, 20.0])), params.make_gains(scene.grasps, dtype=jnp.float64))
+    sp = space.make_space(["kp_trans", "kp_rot"], scene.nominal.grasps)
+    g = sp.gains(jnp.log(jnp.array([10.0, 20.0])), params.make_gains(scene.nominal.grasps, dtype=jnp.float64))
     np.testing.assert_allclose(np.asarray(g.kp), [10, 10, 10, 20, 20, 20])
 
 
@@ -314,7 +314,7 @@ def test_config_errors_are_one_line(edit, match):
 
 def test_tuned_gains_toml_round_trips_into_make_gains(tmp_path, scene):
     exp = paper.get("fig4")
-    g = params.make_gains(scene.grasps, kp=(1234.5, 1600.0), kv=(17.25, 20.0), int_kp=0.31, int_ki=0.77,
+    g = params.make_gains(scene.nominal.grasps, kp=(1234.5, 1600.0), kv=(17.25, 20.0), int_kp=0.31, int_ki=0.77,
                           q_weights=(1.0, 1.5), ideal_inertia=(1.0, 2.0, 3.0), dtype=jnp.float64)  # fmt: skip
     kw = {**exp.gains, **space.gains_kwargs(g, ("kp", "kv", "int_kp", "int_ki", "q_weights", "ideal_inertia"))}
     path = tmp_path / "tuned_gains.toml"
@@ -388,12 +388,12 @@ class _StandIn(__import__("tuning.evaluate", fromlist=["Problem"]).Problem):
         return {"J": J, "peak": J, "soft_peak": J, "effort": 0 * J, "metrics": m, "series": series}
 
     def evaluate(self, gains, worlds):
-        scale = np.asarray(worlds[1].object_mass_scale)
+        scale = np.asarray(worlds.plants.object_mass_scale)
         self.rollouts += len(scale)
         return self._out(np.asarray(jax.vmap(self._J)(gains, jnp.asarray(scale))))
 
     def value_and_jacobian(self, theta, worlds):
-        scale = jnp.asarray(np.asarray(worlds[1].object_mass_scale))
+        scale = jnp.asarray(np.asarray(worlds.plants.object_mass_scale))
         self.rollouts += len(scale)
         if not hasattr(self, "_vj"):
             f = lambda th, sc: jax.vmap(lambda s: self._J(self.space.gains(th, self.base), s))(sc)  # noqa: E731

@@ -18,8 +18,8 @@ import tomllib
 import numpy as np
 import pytest
 
+from objimp_jax import runtime
 from objimp_jax.bench import evidence
-from objimp_jax.experiments import batched
 from objimp_jax.tuning import config as tune_config
 from objimp_jax.tuning import objective, tune
 
@@ -59,7 +59,7 @@ def test_the_config_text_is_the_rehearsals_config():
 
 @pytest.fixture(scope="module")
 def problem():
-    with batched.precision("float64") as dtype:
+    with runtime.precision("float64") as dtype:
         su = tune.setup(CFG, dtype)
         prob = su.problem
         assert prob.exp.solver == "newton1" and prob.latency and prob.timing.object_lag == 1
@@ -69,7 +69,7 @@ def problem():
 
 def test_forward_gradient_matches_central_differences(problem):
     prob, worlds, theta, r = problem
-    with batched.precision("float64"):
+    with runtime.precision("float64"):
         h = 1e-4
         fd = np.zeros_like(r["jac"])
         for j in range(len(theta)):
@@ -138,6 +138,16 @@ def test_objimp_tune_improves_its_objective_through_mjx(problem, tmp_path, capsy
     assert rep["results"]["tuned"]["train"]["objective"] < rep["results"]["start"]["train"]["objective"]
     assert rep["solver"] == {"setting": "newton1", "iterations": 1, "ls_iterations": 1}
     assert rep["gradient"]["rollouts"] == CFG.iterations * CFG.n_train and set(rep["methods"]) == {"random"}
+    # The start is the paper's gains: that set runs once and both rows read its results. The
+    # rollouts: the gradient's, the random search's, and three gain sets (start, tuned,
+    # random's best) on every training, held-out and nominal world.
+    assert rep["evaluated_as"] == {"paper": "start"}
+    assert rep["results"]["paper"]["heldout"] == rep["results"]["start"]["heldout"]
+    n_eval = 3 * (CFG.n_train + CFG.n_heldout + 1)
+    n_checks = len({*range(0, CFG.iterations, CFG.heldout_every), CFG.iterations - 1}) * CFG.n_heldout
+    n_oracle = 2 * len((rep.get("oracle") or {}).get("worlds", []))
+    searched = rep["gradient"]["rollouts"] + rep["methods"]["random"]["rollouts"]
+    assert rep["rollouts_total"] == searched + n_checks + n_eval + n_oracle
     best = np.asarray(h[int(np.argmin(objectives))]["theta"])
     tuned = exp_config.load_gains_file(out / "tuned_gains.toml")
     np.testing.assert_allclose(np.log(tuned["kp"][0]), best[0], rtol=1e-9)  # kp_trans, in log space
@@ -255,7 +265,8 @@ def test_objimp_tune_resumes_from_its_checkpoint_in_out(problem, tmp_path, monke
 
     # Chunks of 4 (gains, world) pairs: the held-out checks of iterations 0 and 2 (2 worlds
     # each) are chunks 1-2, the random search's 2 x 2 pairs chunk 3, the final evaluation's
-    # 4 gain sets x 5 worlds chunks 4-8: stop in the final evaluation's third chunk.
+    # 3 gain sets (the start is the paper's, run once) x 5 worlds chunks 4-7: stop in the
+    # final evaluation's third chunk.
     monkeypatch.setattr(ev.Problem, "evaluate", lambda self, g, w: counting_eval(self, g, w, stop_at=6))
     monkeypatch.setattr(ev.Problem, "value_and_jacobian", counting_vj)
     out = tmp_path / "out"
@@ -269,7 +280,7 @@ def test_objimp_tune_resumes_from_its_checkpoint_in_out(problem, tmp_path, monke
     calls.update(evaluate=0, gradient=0)
     monkeypatch.setattr(ev.Problem, "evaluate", lambda self, g, w: counting_eval(self, g, w))
     assert cli.main(["tune", str(cfg), "--out", str(out)]) == 0
-    assert calls == {"evaluate": 5 - 2, "gradient": 0} and not (out / "checkpoint").exists()
+    assert calls == {"evaluate": 4 - 2, "gradient": 0} and not (out / "checkpoint").exists()
     rep = json.loads((out / "report.json").read_text())
     assert rep["complete"] and len(rep["gradient"]["history"]) == CFG.iterations
     assert rep["methods"]["random"]["n_candidates"] == 2

@@ -117,10 +117,12 @@ def init(es: CMAES, mean: Array, sigma: float | Array) -> CMAState:
     mean = jnp.asarray(mean)
     if mean.shape != (es.dim,):
         raise ObjimpError(f"CMA-ES: mean must have shape ({es.dim},), got {mean.shape}")
-    dt = mean.dtype
-    eye = jnp.eye(es.dim, dtype=dt)
-    zero = jnp.zeros(es.dim, dt)
-    return CMAState(mean, jnp.asarray(sigma, dt), eye, eye, jnp.ones(es.dim, dt), zero, zero, jnp.zeros((), jnp.int32))
+    dtype = mean.dtype
+    eye = jnp.eye(es.dim, dtype=dtype)
+    zero = jnp.zeros(es.dim, dtype)
+    return CMAState(
+        mean, jnp.asarray(sigma, dtype), eye, eye, jnp.ones(es.dim, dtype), zero, zero, jnp.zeros((), jnp.int32)
+    )
 
 
 def ask(es: CMAES, state: CMAState, key: Array) -> Array:
@@ -132,8 +134,8 @@ def ask(es: CMAES, state: CMAState, key: Array) -> Array:
 def tell(es: CMAES, state: CMAState, x: Array, fitness: Array) -> CMAState:
     """The next generation from the candidates ``x`` (λ, n) as evaluated and their
     ``fitness`` (λ,) (lower is better; a non-finite value ranks last)."""
-    dt = state.mean.dtype
-    n, w = es.dim, jnp.asarray(es.weights, dt)
+    dtype = state.mean.dtype
+    n, w = es.dim, jnp.asarray(es.weights, dtype)
     f = jnp.where(jnp.isfinite(fitness), fitness, jnp.inf)
     best = jnp.argsort(f, stable=True)[: es.mu]
     y = (x[best] - state.mean) / state.sigma  # (μ, n), in units of σ
@@ -143,10 +145,10 @@ def tell(es: CMAES, state: CMAState, x: Array, fitness: Array) -> CMAState:
     p_sigma = (1 - es.c_sigma) * state.p_sigma + math.sqrt(es.c_sigma * (2 - es.c_sigma) * es.mu_eff) * (
         inv_sqrt_C @ y_w
     )
-    g = (state.generation + 1).astype(dt)
+    g = (state.generation + 1).astype(dtype)
     norm_ps = jnp.linalg.norm(p_sigma)
     h_sigma = norm_ps / jnp.sqrt(1 - (1 - es.c_sigma) ** (2 * g)) < (1.4 + 2 / (n + 1)) * es.chi_n
-    h = h_sigma.astype(dt)
+    h = h_sigma.astype(dtype)
     p_c = (1 - es.c_c) * state.p_c + h * math.sqrt(es.c_c * (2 - es.c_c) * es.mu_eff) * y_w
     rank_mu = (y * w[:, None]).T @ y
     C = (
@@ -157,5 +159,5 @@ def tell(es: CMAES, state: CMAState, x: Array, fitness: Array) -> CMAState:
     C = 0.5 * (C + C.T)
     sigma = state.sigma * jnp.exp((es.c_sigma / es.d_sigma) * (norm_ps / es.chi_n - 1))
     evals, B = jnp.linalg.eigh(C)
-    D = jnp.sqrt(jnp.maximum(evals, jnp.finfo(dt).tiny))
+    D = jnp.sqrt(jnp.maximum(evals, jnp.finfo(dtype).tiny))
     return CMAState(mean, sigma, C, B, D, p_sigma, p_c, state.generation + 1)

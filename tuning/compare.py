@@ -44,9 +44,9 @@ from typing import Any
 
 import numpy as np
 
-from objimp_jax import outputs, progress
+from objimp_jax import outputs, progress, runtime
 from objimp_jax.errors import ObjimpError
-from objimp_jax.experiments import batched
+from objimp_jax.experiments import batched, tables
 from objimp_jax.experiments import config as exp_config
 from objimp_jax.tuning import search
 from objimp_jax.tuning.config import TuneConfig, load_tune
@@ -223,7 +223,7 @@ def run_compare(cfgs: list[TuneConfig], names: list[str], out: str | pathlib.Pat
         fp = exp_config.fingerprint(cfg.raw)
         prob: dict[str, Any] = {"config": name, "methods": list(METHODS), "seeds": {}, "trials": trials,
                                 "batch": batch, "n_train": cfg.n_train, "iterations": cfg.iterations}  # fmt: skip
-        with batched.precision(cfg.mc.common.precision) as dtype:
+        with runtime.precision(cfg.mc.common.precision) as dtype:
             su = None  # built once a seed needs running: every seed shares its compiled programs
             for s in range(seeds):
                 mc_s = dataclasses.replace(cfg.mc, seed=cfg.mc.seed + s)
@@ -261,8 +261,8 @@ def run_compare(cfgs: list[TuneConfig], names: list[str], out: str | pathlib.Pat
         prob["duration_s"] = cfg.mc.common.duration
         prob["params"] = list(cfg.params)
         problems[name] = prob
-    doc = batched.jsonable({"problems": problems, "seeds": seeds, "trials": trials, "batch": batch,
-                            "within": WITHIN, "versions": batched.versions(),
+    doc = tables.jsonable({"problems": problems, "seeds": seeds, "trials": trials, "batch": batch,
+                            "within": WITHIN, "versions": tables.versions(),
                             "total_s": time.perf_counter() - t_all,
                             "date": time.strftime("%Y-%m-%d")})  # fmt: skip
     files = {"compare.json": (json.dumps(doc, indent=2) + "\n").encode(), "compare.md": markdown(doc).encode(),
@@ -274,7 +274,7 @@ def run_compare(cfgs: list[TuneConfig], names: list[str], out: str | pathlib.Pat
 
 def _append(path: pathlib.Path, key: str, result: dict[str, Any]) -> None:
     with open(path, "a") as f:
-        f.write(json.dumps({"key": key, "result": batched.jsonable(result)}) + "\n")
+        f.write(json.dumps({"key": key, "result": tables.jsonable(result)}) + "\n")
 
 
 def _finite(v: float | None) -> float:

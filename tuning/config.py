@@ -140,7 +140,7 @@ def parse_tune(raw: dict[str, Any], where: str = "tune config") -> TuneConfig:
     exp = exp_config.experiment_of(mc.common)
     solver = exp.solver  # the config's, or the experiment's own
     scene = load_scene(exp.scene, coulomb_scale=exp.coulomb_scale)
-    make_space(params, scene.grasps, f"{where}: tune.params")
+    make_space(params, scene.nominal.grasps, f"{where}: tune.params")
     optimizer = _choice(tune.get("optimizer", "adam"), OPTIMIZERS, f"{where}: tune.optimizer")
     iterations = integer(tune.get("iterations", 20), f"{where}: tune.iterations")
     lr = num(tune.get("learning_rate", 0.3), f"{where}: tune.learning_rate", positive=True)
@@ -174,7 +174,7 @@ def parse_tune(raw: dict[str, Any], where: str = "tune config") -> TuneConfig:
         raise ObjimpError(f"{where}: search.methods lists a method twice: {methods}")
     points = integer(se.get("points", 3), f"{where}: search.points")
     samples = integer(se.get("samples", iterations), f"{where}: search.samples")
-    n_entries = sum(make_space(params, scene.grasps).sizes)
+    n_entries = sum(make_space(params, scene.nominal.grasps).sizes)
     popsize = se.get("popsize", cmaes.make(n_entries).popsize)
     popsize = integer(popsize, f"{where}: search.popsize", minimum=2)
     generations = integer(se.get("generations", -(-iterations // popsize)), f"{where}: search.generations")

@@ -29,11 +29,12 @@ line-search step, exact where only the grasps' equalities are active) the forwar
 program has no ``while_loop`` and runs several times faster on the CPU than with MJX's
 default (100 / 50, a ``while_loop`` until converged).
 
-A world is described by the inputs of :func:`objimp_jax.experiments.montecarlo.world_batch`
-(controller with its per-world nominal object model, the plant's perturbation — object,
-grasps, arm links, joint friction —, sensor noise, its key and, in a problem built with
-``latency``, its actuation delay and per-window jitter): the worlds a Monte Carlo run of
-the same config draws.
+Both programs are built on the per-world rollout of :func:`objimp_jax.engine.world_rollout`.
+A world is an :class:`objimp_jax.engine.World` as
+:func:`objimp_jax.experiments.montecarlo.world_batch` draws it (controller with its
+per-world nominal object model, the plant's perturbation — object, grasps, arm links,
+joint friction —, sensor noise, its key and, in a problem built with ``latency``, its
+actuation delay and per-window jitter): the worlds a Monte Carlo run of the same config draws.
 """
 
 from __future__ import annotations
@@ -46,8 +47,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from objimp_jax import metrics, perturb, programs, rollout
-from objimp_jax.experiments import batched, paper
+from objimp_jax import controller, engine, metrics, programs
+from objimp_jax.experiments import batched, chunks, paper
 from objimp_jax.params import Gains
 from objimp_jax.tuning import objective
 from objimp_jax.tuning.space import Space
@@ -65,35 +66,35 @@ class Problem:
         base_gains: Gains,
         compiler_options: dict[str, Any] | None = None,
         latency: bool = False,
-        timing: rollout.Timing | None = None,
+        timing: controller.Timing | None = None,
     ):
         """The plant's solver setting is ``exp.solver`` (:mod:`objimp_jax.solvers`); with
         ``latency`` every world carries an actuation delay and jitter; ``timing``: the module
-        periods and the object board's lag (:mod:`objimp_jax.rollout`; default the paper's)."""
+        periods and the object board's lag (:mod:`objimp_jax.mjx_loop`; default the paper's)."""
         self.exp, self.dtype, self.space, self.spec, self.base = exp, dtype, space, spec, base_gains
         self.latency = latency
         self.runner = batched.Runner(exp, dtype, timing, latency=latency)
         self.scene, self.task, self.timing = self.runner.scene, self.runner.task, self.runner.timing
         self.mx, self.d0 = self.runner.mx, self.runner.d0
-        self.n_windows = self.runner.n_windows_for(exp)
+        self.n_windows = self.runner.n_windows
         self.compiler_options = dict(compiler_options or {})
         self.compile_s = 0.0
         self.rollouts = 0  # world rollouts run (a gradient's P tangents ride on its rollout)
         self._exe: dict[Any, Any] = {}
-        run = rollout.make_mjx_rollout(self.scene, self.timing, self.n_windows)
+        rollout, (mx_axis, d_axis, _, world_axis) = engine.world_rollout(
+            self.scene, self.timing, self.n_windows, latency
+        )
         scene, task, kind = self.scene, self.task, exp.kind
 
-        def world(gains, mx0, d0, ctrl, pert, noise, key, delay, jitter):
-            lat = (delay, jitter) if latency else ()
-            d0 = d0.replace(qpos=perturb.held_home(scene, d0.qpos, pert))
-            out = run(perturb.apply(mx0, scene, pert), d0, ctrl.replace(gains=gains), task, noise, key, *lat)
+        def world(gains, mx0, d0, w):  # the task is a constant of the programs, not an argument
+            out = rollout(mx0, d0, task, w.replace(ctrl=w.ctrl.replace(gains=gains)))
             c, parts = objective.world_components(spec, out)
             return c, parts, out
 
-        def evaluate_one(gains, mx0, d0, ctrl, pert, noise, key, delay, jitter):
-            c, parts, out = world(gains, mx0, d0, ctrl, pert, noise, key, delay, jitter)
+        def evaluate_one(gains, mx0, d0, w):
+            c, parts, out = world(gains, mx0, d0, w)
             J = objective.total(c)
-            m = metrics.rollout_metrics(kind, out, scene.grasps, exp.bounds)
+            m = metrics.rollout_metrics(kind, out, scene.nominal.grasps, exp.bounds)
             rec = out.records
             series = {
                 "pos_err_m": jnp.max(jnp.abs(rec.obj_pos - rec.obj_pos_cmd), axis=-1),
@@ -101,19 +102,18 @@ class Problem:
             }
             return {"J": J, **parts, "metrics": m, "series": series}
 
-        def value_and_jac_one(theta, mx0, d0, ctrl, pert, noise, key, delay, jitter):
+        def value_and_jac_one(theta, mx0, d0, w):
             def f(th):
-                c, parts, out = world(space.gains(th, self.base), mx0, d0, ctrl, pert, noise, key, delay, jitter)
-                m = metrics.rollout_metrics(kind, out, scene.grasps, exp.bounds)
+                c, parts, out = world(space.gains(th, self.base), mx0, d0, w)
+                m = metrics.rollout_metrics(kind, out, scene.nominal.grasps, exp.bounds)
                 return c, {"J": objective.total(c), "components": c, **parts, "metrics": m}
 
             jac_c, aux = jax.jacfwd(f, has_aux=True)(theta)  # (K, P)
             jac_c = jnp.where(jnp.isfinite(jac_c) & (aux["J"] < objective.PENALTY), jac_c, 0.0)
             return {**aux, "jac": objective.total(jac_c), "components_jac": jac_c}
 
-        ax = (0, None, None, 0, 0, 0, 0, 0, 0)
-        self._evaluate = jax.jit(jax.vmap(evaluate_one, in_axes=ax))
-        self._gradient = jax.jit(jax.vmap(value_and_jac_one, in_axes=(None, *ax[1:])))
+        self._evaluate = jax.jit(jax.vmap(evaluate_one, in_axes=(0, mx_axis, d_axis, world_axis)))
+        self._gradient = jax.jit(jax.vmap(value_and_jac_one, in_axes=(None, mx_axis, d_axis, world_axis)))
         self.time_series_t = np.arange(self.n_windows) * self.timing.arm_every * self.scene.dt
 
     # ------------------------------------------------------------------ compiled calls
@@ -150,34 +150,21 @@ class Problem:
         """Concrete gains for ``theta`` (P,)."""
         return self.space.gains(jnp.asarray(theta, self.dtype), self.base)
 
-    def world_args(self, worlds: tuple) -> tuple:
-        """``worlds`` (:func:`objimp_jax.experiments.montecarlo.world_batch`'s tuple, with or
-        without latency) as the compiled programs' per-world arguments: controllers, plants,
-        noise, keys, delays (B,) and jitters (B, n_windows), zero where not drawn."""
-        ctrls, plants, noise, keys, *lat = worlds
-        b = int(np.shape(keys)[0])
-        delay, jitter = lat if lat else (np.zeros(b, np.int32), np.zeros((b, self.n_windows), np.int32))
-        plants = jax.tree_util.tree_map(lambda x: jnp.asarray(x, self.dtype), plants)
-        return ctrls, plants, noise, keys, jnp.asarray(delay, jnp.int32), jnp.asarray(jitter, jnp.int32)
-
     @staticmethod
-    def n_worlds_of(worlds: tuple) -> int:
-        """The number of worlds in a :func:`~objimp_jax.experiments.montecarlo.world_batch` tuple."""
-        return int(np.shape(worlds[3])[0])
+    def n_worlds_of(worlds: engine.World) -> int:
+        """The number of worlds in a batch."""
+        return worlds.n
 
-    def evaluate(self, gains: Gains, worlds: tuple) -> dict[str, Any]:
+    def evaluate(self, gains: Gains, worlds: engine.World) -> dict[str, Any]:
         """One batch: ``gains`` and every leaf of ``worlds`` have the same leading axis B."""
-        per_world = self.world_args(worlds)
-        self.rollouts += int(np.shape(per_world[3])[0])
-        return self._call("evaluate", self._evaluate, (gains, self.mx, self.d0, *per_world))
+        self.rollouts += worlds.n
+        return self._call("evaluate", self._evaluate, (gains, self.mx, self.d0, worlds))
 
-    def value_and_jacobian(self, theta: Any, worlds: tuple) -> dict[str, Any]:
+    def value_and_jacobian(self, theta: Any, worlds: engine.World) -> dict[str, Any]:
         """Per-world ``J`` (W,), ``jac`` (W, P), ``components`` (W, K), ``components_jac``
         (W, K, P), parts and metrics at ``theta`` (P,)."""
-        per_world = self.world_args(worlds)
-        self.rollouts += int(np.shape(per_world[3])[0])
-        args = (jnp.asarray(theta, self.dtype), self.mx, self.d0, *per_world)
-        return self._call("gradient", self._gradient, args)
+        self.rollouts += worlds.n
+        return self._call("gradient", self._gradient, (jnp.asarray(theta, self.dtype), self.mx, self.d0, worlds))
 
 
 def _digest(tree: Any) -> str:
@@ -226,7 +213,7 @@ def _unflat(flat: dict[str, np.ndarray]) -> dict[str, Any]:
 
 
 def evaluate_pairs(
-    problem: Problem, gains: Gains, worlds: tuple, chunk: int, progress: Any = None, store: Any = None,
+    problem: Problem, gains: Gains, worlds: engine.World, chunk: int, progress: Any = None, store: Any = None,
     name: str = "evaluation",
 ) -> dict[str, np.ndarray]:  # fmt: skip
     """Evaluate N (gains, world) pairs (every leaf with leading axis N) in padded chunks of
@@ -234,10 +221,10 @@ def evaluate_pairs(
     ``progress`` (a :class:`objimp_jax.progress.Bar`) advances by each chunk's pairs. With
     ``store`` (a :class:`objimp_jax.tuning.search.Store`), each chunk's outputs are kept as
     ``<name>_<i>`` and a chunk kept by an earlier run of the same pairs is not run again."""
-    n = int(np.shape(worlds[3])[0])
+    n = worlds.n
     outs = []
     digest = None if store is None else _digest((gains, worlds))[:12]
-    for i, idx in enumerate(batched.padded_chunks(n, chunk)):
+    for i, idx in enumerate(chunks.padded_chunks(n, chunk)):
         n_real = len(np.unique(idx))
         kept = None if store is None else store.load(f"{name}_{digest}_{i}")
         if kept is not None:

@@ -57,7 +57,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from objimp_jax import metrics
-from objimp_jax.rollout import Record, Rollout
+from objimp_jax.records import Record, Rollout
 
 PENALTY = 1.0e3  # the objective of a diverged world (normalised units: 1000 × a bound)
 _EPS = 1.0e-6

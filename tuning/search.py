@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from objimp_jax import outputs
+from objimp_jax.engine import World
 from objimp_jax.tuning import cmaes, evaluate, lstsq, objective, optim
 from objimp_jax.tuning.evaluate import Problem
 
@@ -118,7 +119,7 @@ def summary_of(J: np.ndarray, spec: objective.ObjectiveSpec) -> dict[str, float]
 def gradient_descent(
     problem: Problem,
     theta0: np.ndarray,
-    worlds: tuple,
+    worlds: World,
     optimizer: str,
     iterations: int,
     learning_rate: float,
@@ -254,7 +255,7 @@ def random_thetas(lows: np.ndarray, highs: np.ndarray, samples: int, seed: int) 
 
 
 def search(
-    problem: Problem, thetas: np.ndarray, worlds: tuple, n_worlds: int, chunk: int, progress: Any = None
+    problem: Problem, thetas: np.ndarray, worlds: World, n_worlds: int, chunk: int, progress: Any = None
 ) -> dict[str, Any]:
     """Every candidate ``thetas`` (C, P) on every training world; returns each candidate's
     robust objective (C,), the best one, rollouts and wall time (``progress``: as
@@ -284,7 +285,7 @@ def cmaes_search(
     theta0: np.ndarray,
     lows: np.ndarray,
     highs: np.ndarray,
-    worlds: tuple,
+    worlds: World,
     n_worlds: int,
     chunk: int,
     generations: int,
@@ -299,8 +300,8 @@ def cmaes_search(
     t0 = time.perf_counter()
     lo, hi = np.log(lows), np.log(highs)
     es = cmaes.make(len(theta0), popsize)
-    dt = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
-    state = cmaes.init(es, jnp.asarray(np.clip(theta0, lo, hi), dt), float(0.25 * np.mean(hi - lo)))
+    dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+    state = cmaes.init(es, jnp.asarray(np.clip(theta0, lo, hi), dtype), float(0.25 * np.mean(hi - lo)))
     ask, tell = jax.jit(cmaes.ask, static_argnums=0), jax.jit(cmaes.tell, static_argnums=0)
     key = jax.random.PRNGKey(seed)
     objs, thetas, n_pass, rollouts, sigmas = [], [], [], 0, []
@@ -311,7 +312,7 @@ def cmaes_search(
         objs.append(r["objectives"])
         thetas.append(x)
         n_pass.append(r["n_pass"])
-        state = tell(es, state, jnp.asarray(x, dt), jnp.asarray(r["objectives"], dt))
+        state = tell(es, state, jnp.asarray(x, dtype), jnp.asarray(r["objectives"], dtype))
         sigmas.append(float(state.sigma))
     obj, th = np.concatenate(objs), np.concatenate(thetas)
     best = int(np.argmin(obj))

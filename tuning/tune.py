@@ -36,11 +36,13 @@ import platform
 import time
 from typing import Any
 
+import jax
 import numpy as np
 
-from objimp_jax import outputs, programs, progress
-from objimp_jax.experiments import batched, feasibility, montecarlo, paper
+from objimp_jax import engine, outputs, programs, progress, runtime
+from objimp_jax.experiments import batched, feasibility, montecarlo, paper, tables
 from objimp_jax.experiments import config as exp_config
+from objimp_jax.params import Gains
 from objimp_jax.tuning import evaluate, report, search
 from objimp_jax.tuning.config import DEFAULT_SPAN, TuneConfig
 from objimp_jax.tuning.space import LOG_FLOOR, gains_kwargs, make_space
@@ -72,11 +74,33 @@ def run_tune(
     history and times) and writes nothing into ``out``."""
     out = outputs.check_output_dir(out, "tune")
     ck = None if checkpoint is None else search.Store(pathlib.Path(checkpoint), exp_config.fingerprint(cfg.raw))
-    with batched.precision(cfg.mc.common.precision) as dtype:
+    with runtime.precision(cfg.mc.common.precision) as dtype:
         doc, files = _run(cfg, dtype, log, ck, deadline)
     if files:
         outputs.write_files(out, files)
     return doc
+
+
+def _same_as_earlier(sets: dict[str, Gains]) -> dict[str, str]:
+    """``{name: earlier}`` for each gain set whose every leaf equals that of an earlier set, a
+    float to 16 units of its precision (the start's trip through log space and back)."""
+
+    def same(a: np.ndarray, b: np.ndarray) -> bool:
+        if a.shape != b.shape or a.dtype != b.dtype:
+            return False
+        if np.issubdtype(a.dtype, np.floating):
+            return bool(np.allclose(a, b, rtol=16 * np.finfo(a.dtype).eps, atol=0.0))
+        return bool(np.array_equal(a, b))
+
+    out: dict[str, str] = {}
+    flat = {n: [np.asarray(x) for x in jax.tree_util.tree_leaves(g)] for n, g in sets.items()}
+    names = list(sets)
+    for k, n in enumerate(names):
+        for m in names[:k]:
+            if m not in out and all(same(a, b) for a, b in zip(flat[n], flat[m], strict=True)):
+                out[n] = m
+                break
+    return out
 
 
 def _late(deadline: float | None) -> bool:
@@ -86,7 +110,7 @@ def _late(deadline: float | None) -> bool:
 def _partial(cfg: TuneConfig, problem: Any, hist: list[dict[str, Any]], stopped: str, t_start: float,
              steps: int) -> dict[str, Any]:  # fmt: skip
     """The report of a run stopped at its deadline before ``stopped``."""
-    return batched.jsonable({
+    return tables.jsonable({
         "complete": False,
         "stopped_before": stopped,
         "experiment": problem.exp.name,
@@ -157,7 +181,7 @@ class Setup:
     problem: evaluate.Problem
     draws: list[Any]
 
-    def batch(self, idx: Any, mc: Any, draws: list[Any] | None = None) -> tuple:
+    def batch(self, idx: Any, mc: Any, draws: list[Any] | None = None) -> engine.World:
         ctrl0 = self.problem.runner.controller()
         ds = self.draws if draws is None else draws
         return montecarlo.world_batch(mc, self.problem.runner, ctrl0, ds, np.asarray(list(idx)))
@@ -171,11 +195,9 @@ def draw_worlds(mc: Any, k: int, n: int) -> list[Any]:
 def setup(cfg: TuneConfig, dtype: Any) -> Setup:
     """The :class:`Setup` of ``cfg`` (worlds drawn as ``objimp montecarlo`` draws them)."""
     exp = exp_config.experiment_of(cfg.mc.common)
-    from objimp_jax.plant import load_scene
-
-    scene = load_scene(exp.scene, coulomb_scale=exp.coulomb_scale)
+    scene = engine.scene(exp.scene, exp.coulomb_scale)  # the problem's runner's scene
     base = paper.make_gains(exp, scene, dtype=dtype)
-    space = make_space(cfg.params, scene.grasps)
+    space = make_space(cfg.params, scene.nominal.grasps)
     theta0 = space.theta_of(base)
     timing = exp_config.timing_of(cfg.mc.common, {})
     problem = evaluate.Problem(
@@ -193,71 +215,101 @@ def setup(cfg: TuneConfig, dtype: Any) -> Setup:
     return Setup(exp, scene, base, space, theta0, lows, highs, timing, problem, draws)
 
 
-def _run(
-    cfg: TuneConfig, dtype: Any, log: Any, checkpoint: Any = None, deadline: float | None = None
-) -> tuple[dict[str, Any], dict[str, bytes]]:
+@dataclasses.dataclass
+class _Tune:
+    """What every phase of one tune reads: the config and its :class:`Setup`, the training,
+    held-out and nominal worlds, which of them no controller can pass, the chunk size, the
+    progress bar, the checkpoint and the deadline."""
+
+    cfg: TuneConfig
+    su: Setup
+    log: Any
+    checkpoint: Any
+    deadline: float | None
+    t_start: float
+    train: engine.World
+    held: engine.World
+    nominal: engine.World
+    feas: dict[str, Any]
+    chunk: int
+    bar: Any
+
+    @property
+    def problem(self) -> evaluate.Problem:
+        return self.su.problem
+
+    @property
+    def inf_train(self) -> np.ndarray:
+        return self.feas["infeasible"][: self.cfg.n_train]
+
+    @property
+    def inf_held(self) -> np.ndarray:
+        return self.feas["infeasible"][self.cfg.n_train :]
+
+    def stop(self, hist: list[dict[str, Any]], before: str) -> tuple[dict[str, Any], dict[str, bytes]]:
+        """The partial report of a run stopped at its deadline ``before`` a phase."""
+        self.bar.close()
+        steps = self.problem.n_windows * self.su.timing.arm_every
+        return _partial(self.cfg, self.problem, hist, before, self.t_start, steps), {}
+
+
+def _start(cfg: TuneConfig, dtype: Any, log: Any, checkpoint: Any, deadline: float | None) -> _Tune:
+    """The tune's setup, worlds and progress bar (its total: every rollout the run will do)."""
     t_start = time.perf_counter()
     su = setup(cfg, dtype)
-    exp, scene, space, theta0, timing, problem, draws = (su.exp, su.scene, su.space, su.theta0, su.timing,
-                                                          su.problem, su.draws)  # fmt: skip
-    paper_exp = paper.get(exp.name)
-    k = scene.k
-    n_all = cfg.n_train + cfg.n_heldout
-
-    def batch(idx, mc=cfg.mc, ds=draws):
-        return su.batch(idx, mc, ds)
-
-    train, held = batch(range(cfg.n_train)), batch(range(cfg.n_train, n_all))
+    exp, problem, n_all = su.exp, su.problem, cfg.n_train + cfg.n_heldout
     nominal_cfg = dataclasses.replace(cfg.mc, uncertain={})
-    nominal = batch([0], nominal_cfg, [montecarlo.sample_world(nominal_cfg, k, 0)])
-    feas = feasibility.infeasible_worlds(exp.kind, scene, draws, exp.bounds)
+    feas = feasibility.infeasible_worlds(exp.kind, su.scene, su.draws, exp.bounds)
     inf_train, inf_held = feas["infeasible"][: cfg.n_train], feas["infeasible"][cfg.n_train :]
-    chunk = batched.chunk_size(cfg.mc.common.chunk, max(n_all, 1), problem.runner.world_bytes)
     log(f"{exp.name}, {problem.n_windows} arm ticks, {cfg.n_train} training and {cfg.n_heldout} held-out worlds "
         f"({int(inf_train.sum())} and {int(inf_held.sum())} of them no controller can pass), tuning "
-        f"{', '.join(space.labels())} ({cfg.mc.common.precision})")  # fmt: skip
+        f"{', '.join(su.space.labels())} ({cfg.mc.common.precision})")  # fmt: skip
     if note := exp_config.solver_caveat(cfg.mc.common):
         log(note)
-
-    lows, highs = su.lows, su.highs
-    n_cand = {"grid": cfg.points**space.size, "random": cfg.samples, "cmaes": cfg.generations * cfg.popsize}
+    n_cand = {"grid": cfg.points**su.space.size, "random": cfg.samples, "cmaes": cfg.generations * cfg.popsize}
     every = cfg.heldout_every
     n_checks = 0 if every == 0 else len({*range(0, cfg.iterations, every), cfg.iterations - 1})
     n_sets = 3 + len(cfg.search_methods)
     total = cfg.n_train * (cfg.iterations + sum(n_cand[m] for m in cfg.search_methods))
     total += n_checks * cfg.n_heldout + n_sets * (n_all + 1) + 2 * int(inf_held.sum())
-    bar = progress.Bar(total, "tune", "rollout")
+    return _Tune(
+        cfg=cfg, su=su, log=log, checkpoint=checkpoint, deadline=deadline, t_start=t_start,
+        train=su.batch(range(cfg.n_train), cfg.mc), held=su.batch(range(cfg.n_train, n_all), cfg.mc),
+        nominal=su.batch([0], nominal_cfg, [montecarlo.sample_world(nominal_cfg, su.scene.k, 0)]), feas=feas,
+        chunk=batched.chunk_size(cfg.mc.common.chunk, max(n_all, 1), problem.runner.world_bytes),
+        bar=progress.Bar(total, "tune", "rollout"),
+    )  # fmt: skip
 
-    def held_pass(it: int, theta: np.ndarray) -> dict[str, Any]:
-        if every == 0 or (it % every and it != cfg.iterations - 1):
-            return {}
-        g = evaluate.broadcast(problem.gains_of(theta), cfg.n_heldout)
-        m = evaluate.evaluate_pairs(problem, g, held, chunk, bar, checkpoint, f"heldout{it}")["metrics"]
-        c = _pass_counts(m, inf_held)
-        return {"heldout_pass_rate": c["pass_rate"], "heldout_feasible_pass_rate": c["feasible"]["pass_rate"]}
 
-    # Gradient descent (forward mode), the same training worlds at every iteration. The
-    # held-out checks' time (their compile included) is kept apart from the gradient's.
+def _gradient_phase(t: _Tune) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Gradient descent (forward mode) on the same training worlds at every iteration, with
+    the held-out pass rate of every ``heldout_every``-th iterate; its result and its report
+    entry (the held-out checks' time, their compile included, kept apart from its own)."""
+    cfg, problem, every = t.cfg, t.problem, t.cfg.heldout_every
     check_s = [0.0, 0.0]  # wall, compile
 
     def held_check(it: int, theta: np.ndarray) -> dict[str, Any]:
+        if every == 0 or (it % every and it != cfg.iterations - 1):
+            return {}
         t1, c1 = time.perf_counter(), problem.compile_s
-        out = held_pass(it, theta)
+        g = evaluate.broadcast(problem.gains_of(theta), cfg.n_heldout)
+        m = evaluate.evaluate_pairs(problem, g, t.held, t.chunk, t.bar, t.checkpoint, f"heldout{it}")["metrics"]
+        c = _pass_counts(m, t.inf_held)
         check_s[0] += time.perf_counter() - t1
         check_s[1] += problem.compile_s - c1
-        return out
+        return {"heldout_pass_rate": c["pass_rate"], "heldout_feasible_pass_rate": c["feasible"]["pass_rate"]}
 
     c0 = problem.compile_s
     grad = search.gradient_descent(
-        problem, theta0, train, cfg.optimizer, cfg.iterations, cfg.learning_rate, cfg.clip_norm, None, cfg.schedule,
-        bar, held_check, None if checkpoint is None else checkpoint.gradient, deadline, cfg.trust_radius,
+        problem, t.su.theta0, t.train, cfg.optimizer, cfg.iterations, cfg.learning_rate, cfg.clip_norm, None,
+        cfg.schedule, t.bar, held_check, None if t.checkpoint is None else t.checkpoint.gradient, t.deadline,
+        cfg.trust_radius,
     )  # fmt: skip
     hist = grad["history"]
     if not grad["complete"]:
-        bar.close()
-        return _partial(cfg, problem, hist, "gradient", t_start, problem.n_windows * timing.arm_every), {}
+        return grad, {}
     grad_compile = problem.compile_s - c0 - check_s[1]
-    gradient = {
+    return grad, {
         "optimizer": cfg.optimizer,
         "learning_rate": cfg.learning_rate,
         "trust_radius": cfg.trust_radius,
@@ -265,7 +317,7 @@ def _run(
         "clip_norm": cfg.clip_norm,
         "iterations": cfg.iterations,
         "rollouts": hist[-1]["rollouts"],
-        "tangents_per_rollout": space.size,
+        "tangents_per_rollout": t.su.space.size,
         "wall_s": hist[-1]["wall_s"] - grad_compile,
         "compile_s": grad_compile,
         "heldout_checks_s": check_s[0],
@@ -274,71 +326,73 @@ def _run(
                   "best_objective": np.minimum.accumulate([h["objective"] for h in hist]).tolist()},
     }  # fmt: skip
 
-    # The baselines on the same objective and worlds.
-    methods: dict[str, dict[str, Any]] = {}
-    for name in cfg.search_methods:
-        if _late(deadline):
-            bar.close()
-            return _partial(cfg, problem, hist, f"search {name}", t_start, problem.n_windows * timing.arm_every), {}
-        c0 = problem.compile_s
-        kept = None if checkpoint is None else checkpoint.load(f"search_{name}")
-        if kept is not None:
-            s = kept
-            log(f"{name}: resumed from the checkpoint ({int(s['rollouts'])} rollouts)")
-        elif name == "cmaes":
-            log(f"cmaes: {cfg.generations} generations of {cfg.popsize} x {cfg.n_train} worlds")
-            s = search.cmaes_search(problem, theta0, lows, highs, train, cfg.n_train, chunk, cfg.generations,
-                                    cfg.popsize, cfg.search_seed, bar)  # fmt: skip
-        else:
-            if name == "grid":
-                thetas = search.grid_thetas(theta0, lows, highs, cfg.points)
-            else:
-                thetas = search.random_thetas(lows, highs, cfg.samples, cfg.search_seed)
-            log(f"{name} search: {len(thetas)} candidates x {cfg.n_train} worlds")
-            s = search.search(problem, thetas, train, cfg.n_train, chunk, bar)
-        if checkpoint is not None and kept is None:
-            checkpoint.save(f"search_{name}", {k: v for k, v in s.items() if k != "J"})
-        compile_s = problem.compile_s - c0
-        best_obj = float(s["objectives"][s["best"]])
-        methods[name] = {
-            "n_candidates": len(s["objectives"]),
-            "best_objective": best_obj,
-            "best_n_pass_train": int(s["n_pass"][s["best"]]),
-            "best_gains": gains_kwargs(problem.gains_of(s["theta"]), space.names),
-            "theta": np.asarray(s["theta"], float).tolist(),
-            "rollouts": s["rollouts"],
-            "wall_s": s["wall_s"] - compile_s,
-            "compile_s": compile_s,
-            "objectives": np.asarray(s["objectives"]).tolist(),
-            "trace": search.best_so_far(s["objectives"], cfg.n_train),
-            **({"popsize": s["popsize"], "sigma": s["sigma"]} if name == "cmaes" else {}),
-        }
-        log(f"{name}: best objective {best_obj:.4f} ({s['rollouts']} rollouts)")
-    comparison = _compare(gradient, methods)
-    ranges = {n: [float(lows[sl][0]), float(highs[sl][0])] for n, sl in space.slices().items()}
 
-    # Evaluate every gain set on train, held-out and nominal worlds.
-    sets = {"start": problem.gains_of(theta0), "tuned": problem.gains_of(grad["theta"])}
-    for name, mdoc in methods.items():
-        sets[f"{name}_best"] = problem.gains_of(np.asarray(mdoc["theta"]))
-    sets["paper"] = paper.make_gains(paper_exp, scene, dtype=dtype)
-    groups = {"train": (train, inf_train), "heldout": (held, inf_held),
-              "nominal": (nominal, np.zeros(1, bool))}  # fmt: skip
+def _search_method(t: _Tune, name: str) -> dict[str, Any]:
+    """One baseline search (grid, random or CMA-ES) on the gradient's objective and training
+    worlds, or its result kept by the checkpoint; its report entry."""
+    cfg, problem, su = t.cfg, t.problem, t.su
+    c0 = problem.compile_s
+    kept = None if t.checkpoint is None else t.checkpoint.load(f"search_{name}")
+    if kept is not None:
+        s = kept
+        t.log(f"{name}: resumed from the checkpoint ({int(s['rollouts'])} rollouts)")
+    elif name == "cmaes":
+        t.log(f"cmaes: {cfg.generations} generations of {cfg.popsize} x {cfg.n_train} worlds")
+        s = search.cmaes_search(problem, su.theta0, su.lows, su.highs, t.train, cfg.n_train, t.chunk,
+                                cfg.generations, cfg.popsize, cfg.search_seed, t.bar)  # fmt: skip
+    else:
+        if name == "grid":
+            thetas = search.grid_thetas(su.theta0, su.lows, su.highs, cfg.points)
+        else:
+            thetas = search.random_thetas(su.lows, su.highs, cfg.samples, cfg.search_seed)
+        t.log(f"{name} search: {len(thetas)} candidates x {cfg.n_train} worlds")
+        s = search.search(problem, thetas, t.train, cfg.n_train, t.chunk, t.bar)
+    if t.checkpoint is not None and kept is None:
+        t.checkpoint.save(f"search_{name}", {k: v for k, v in s.items() if k != "J"})
+    compile_s = problem.compile_s - c0
+    best_obj = float(s["objectives"][s["best"]])
+    t.log(f"{name}: best objective {best_obj:.4f} ({s['rollouts']} rollouts)")
+    return {
+        "n_candidates": len(s["objectives"]),
+        "best_objective": best_obj,
+        "best_n_pass_train": int(s["n_pass"][s["best"]]),
+        "best_gains": gains_kwargs(problem.gains_of(s["theta"]), su.space.names),
+        "theta": np.asarray(s["theta"], float).tolist(),
+        "rollouts": s["rollouts"],
+        "wall_s": s["wall_s"] - compile_s,
+        "compile_s": compile_s,
+        "objectives": np.asarray(s["objectives"]).tolist(),
+        "trace": search.best_so_far(s["objectives"], cfg.n_train),
+        **({"popsize": s["popsize"], "sigma": s["sigma"]} if name == "cmaes" else {}),
+    }
+
+
+def _evaluate_sets(t: _Tune, sets: dict[str, Gains]) -> tuple[dict[str, Any], dict[str, Any], dict[str, str]]:
+    """Every gain set on the training, held-out and nominal worlds (a set equal to an earlier
+    one, as the paper's gains when they are the start, runs once): each set's summary per
+    group, its nominal world's time series, and which sets were taken as an earlier one."""
+    cfg, problem, space = t.cfg, t.problem, t.su.space
+    groups = {"train": (t.train, t.inf_train), "heldout": (t.held, t.inf_held),
+              "nominal": (t.nominal, np.zeros(1, bool))}  # fmt: skip
     pair_gains, pair_worlds, where = [], [], {}
     i = 0
+    same = _same_as_earlier(sets)
     for name, g in sets.items():
         for grp, (ws, inf) in groups.items():
+            if name in same:
+                where[name, grp] = where[same[name], grp]
+                continue
             pair_gains.append(evaluate.broadcast(g, len(inf)))
             pair_worlds.append(ws)
             where[name, grp] = slice(i, i + len(inf))
             i += len(inf)
-    if _late(deadline):
-        bar.close()
-        return _partial(cfg, problem, hist, "evaluation", t_start, problem.n_windows * timing.arm_every), {}
-    log(f"evaluating {len(sets)} gain sets on {i // len(sets)} worlds each")
-    t_eval = time.perf_counter()
-    r = evaluate.evaluate_pairs(problem, evaluate.concat(pair_gains), evaluate.concat(pair_worlds), chunk, bar,
-                                checkpoint)  # fmt: skip
+    if same:
+        t.bar.update(sum(len(inf) for _, inf in groups.values()) * len(same))
+    n_run = len(sets) - len(same)
+    t.log(f"evaluating {n_run} gain sets on {i // n_run} worlds each"
+          + "".join(f" ({a} is {b})" for a, b in same.items()))  # fmt: skip
+    r = evaluate.evaluate_pairs(problem, evaluate.concat(pair_gains), evaluate.concat(pair_worlds), t.chunk, t.bar,
+                                t.checkpoint)  # fmt: skip
     results = {}
     for name in sets:
         res = {}
@@ -358,21 +412,55 @@ def _run(
         res["tuned_values"] = dict(zip(space.labels(), np.exp(space.theta_of(sets[name])).tolist(), strict=True))
         results[name] = res
     series = {name: {kk: v[where[name, "nominal"]][0] for kk, v in r["series"].items()} for name in sets}
+    return results, series, same
 
-    # The infeasible held-out worlds with their sensor biases removed (the oracle).
-    oracle = None
-    held_ids = np.arange(cfg.n_train, n_all)[inf_held]
-    if len(held_ids):
-        fixed = {int(w): feasibility.oracle_draws(draws[int(w)]) for w in held_ids}
-        ows = batch(held_ids, ds=fixed)
-        oracle = {"what": "the infeasible held-out worlds with their wrist-sensor biases and object-mass error removed",
-                  "worlds": held_ids.tolist()}  # fmt: skip
-        for name in ("tuned", "paper"):
-            m = evaluate.evaluate_pairs(problem, evaluate.broadcast(sets[name], len(held_ids)), ows, chunk, bar,
-                                        checkpoint, f"oracle_{name}")  # fmt: skip
-            flags = {kk: v for kk, v in m["metrics"].items() if kk == "pass" or kk.startswith("pass_")}
-            oracle[name] = feasibility.oracle_summary(held_ids, flags, montecarlo.wilson)
-    bar.close()
+
+def _oracle(t: _Tune, sets: dict[str, Gains]) -> dict[str, Any] | None:
+    """The tuned and the paper's gains on the infeasible held-out worlds with their sensor
+    biases removed (the oracle), or ``None`` where every held-out world is feasible."""
+    held_ids = np.arange(t.cfg.n_train, t.cfg.n_train + t.cfg.n_heldout)[t.inf_held]
+    if not len(held_ids):
+        return None
+    fixed = {int(w): feasibility.oracle_draws(t.su.draws[int(w)]) for w in held_ids}
+    ows = t.su.batch(held_ids, t.cfg.mc, fixed)
+    oracle = {"what": "the infeasible held-out worlds with their wrist-sensor biases and object-mass error removed",
+              "worlds": held_ids.tolist()}  # fmt: skip
+    for name in ("tuned", "paper"):
+        m = evaluate.evaluate_pairs(t.problem, evaluate.broadcast(sets[name], len(held_ids)), ows, t.chunk, t.bar,
+                                    t.checkpoint, f"oracle_{name}")  # fmt: skip
+        flags = {kk: v for kk, v in m["metrics"].items() if kk == "pass" or kk.startswith("pass_")}
+        oracle[name] = feasibility.oracle_summary(held_ids, flags, montecarlo.wilson)
+    return oracle
+
+
+def _run(
+    cfg: TuneConfig, dtype: Any, log: Any, checkpoint: Any = None, deadline: float | None = None
+) -> tuple[dict[str, Any], dict[str, bytes]]:
+    t = _start(cfg, dtype, log, checkpoint, deadline)
+    su, problem = t.su, t.problem
+    exp, space, timing = su.exp, su.space, su.timing
+    grad, gradient = _gradient_phase(t)
+    hist = grad["history"]
+    if not grad["complete"]:
+        return t.stop(hist, "gradient")
+    methods: dict[str, dict[str, Any]] = {}
+    for name in cfg.search_methods:
+        if _late(deadline):
+            return t.stop(hist, f"search {name}")
+        methods[name] = _search_method(t, name)
+    comparison = _compare(gradient, methods)
+    ranges = {n: [float(su.lows[sl][0]), float(su.highs[sl][0])] for n, sl in space.slices().items()}
+
+    sets = {"start": problem.gains_of(su.theta0), "tuned": problem.gains_of(grad["theta"])}
+    for name, mdoc in methods.items():
+        sets[f"{name}_best"] = problem.gains_of(np.asarray(mdoc["theta"]))
+    sets["paper"] = paper.make_gains(paper.get(exp.name), su.scene, dtype=dtype)
+    if _late(deadline):
+        return t.stop(hist, "evaluation")
+    t_eval = time.perf_counter()
+    results, series, same = _evaluate_sets(t, sets)
+    oracle = _oracle(t, sets)
+    t.bar.close()
     t_eval = time.perf_counter() - t_eval
 
     # CRN check: the start's training objective from the evaluation program against the
@@ -412,33 +500,34 @@ def _run(
         "comparison": comparison,
         "heldout_pass_rate": held_t["pass_rate"],
         "heldout_pass_rate_ci": held_t["pass_rate_ci"],
-        "heldout_worlds": [cfg.n_train, n_all - 1],
+        "heldout_worlds": [cfg.n_train, cfg.n_train + cfg.n_heldout - 1],
         "feasibility": {
-            "rule": feas["rule"],
-            "infeasible_train": np.flatnonzero(inf_train).tolist(),
-            "infeasible_heldout": held_ids.tolist(),
-            "offset_N": feas["offset_N"].tolist(),
+            "rule": t.feas["rule"],
+            "infeasible_train": np.flatnonzero(t.inf_train).tolist(),
+            "infeasible_heldout": [] if oracle is None else oracle["worlds"],
+            "offset_N": t.feas["offset_N"].tolist(),
             "oracle": oracle,
         },
         "tuned_beats_paper": {
             grp: results["tuned"][grp]["objective"] < results["paper"][grp]["objective"] for grp in ("train", "heldout")
         },
         "results": results,
+        "evaluated_as": same,  # a gain set equal to an earlier one: its results are that one's
         "tuned_gains": tuned_kwargs,
         "crn_check": crn,
-        "timings": {"evaluation_s": t_eval, "compile_s": problem.compile_s, "total_s": time.perf_counter() - t_start},
+        "timings": {"evaluation_s": t_eval, "compile_s": problem.compile_s, "total_s": time.perf_counter() - t.t_start},
         "rollouts_total": problem.rollouts,
         "complete": True,
         "physics_steps": problem.n_windows * timing.arm_every,
         "programs": problem.records(),
         "config": cfg.raw,
-        "versions": batched.versions(),
+        "versions": tables.versions(),
         "host": {"cpus": os.cpu_count(), "machine": platform.machine(), "date": time.strftime("%Y-%m-%d")},
     }
-    doc = batched.jsonable(doc)
+    doc = tables.jsonable(doc)
     files = {
         "tuned_gains.toml": gains_toml(tuned_kwargs, exp.name, doc).encode(),
-        "report.json": (json.dumps(batched.jsonable(doc), indent=2) + "\n").encode(),
+        "report.json": (json.dumps(tables.jsonable(doc), indent=2) + "\n").encode(),
         "report.md": report.markdown(doc).encode(),
         "objective.png": report.history_png(doc),
         "methods.png": report.methods_png(doc),

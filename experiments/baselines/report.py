@@ -250,7 +250,7 @@ def plot(doc: dict[str, Any], path: pathlib.Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from objimp_jax.experiments import batched
+    from objimp_jax import outputs
 
     rows = [("tracking", None), ("internal force, N", "int_force_max_N"), ("Monte Carlo pass rate", "mc")]
     fig, axs = plt.subplots(3, 3, figsize=(13, 9), squeeze=False)
@@ -298,4 +298,4 @@ def plot(doc: dict[str, Any], path: pathlib.Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90)
     plt.close(fig)
-    batched.write_bytes(path, buf.getvalue())
+    outputs.write_bytes(path, buf.getvalue())

@@ -22,7 +22,7 @@ the pass rate with its Wilson 95 % interval (a diverged world fails).
 Devices. ``--device gpu`` runs the worlds batched on MJX in float32 through
 :class:`objimp_jax.experiments.batched.Runner` (one compile per scene and horizon: every
 controller's worlds in one batch, the variant picked per world). ``--device cpu`` runs each world on the MuJoCo C engine
-(:func:`objimp_jax.rollout.run_c`, the same controller code, float64), which compiles only
+(:func:`objimp_jax.c_loop.run_c`, the same controller code, float64), which compiles only
 the controller. ``--quick`` (CPU) shortens everything so it runs on a small CPU: fig4 and
 fig4-rot move a quarter of the distance in a quarter of the time (the same peak speed)
 and hold 0.15 s; fig5 runs at 4x only, for 2.2 s, so the 2 s hold bound is not applied
@@ -197,6 +197,7 @@ def _gpu_program(pairs: list[tuple[str, int, Any, str]], n_mc: int, dtype) -> _P
     import jax
     import jax.numpy as jnp
 
+    from objimp_jax import engine
     from objimp_jax.experiments import batched
 
     parts, tasks, order, runners = [], [], [], {}
@@ -226,11 +227,9 @@ def _gpu_program(pairs: list[tuple[str, int, Any, str]], n_mc: int, dtype) -> _P
     )
     cat = lambda trees: jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *trees)  # noqa: E731
     plants = runner.nominal_plants(np.concatenate([np.asarray(p[1]) for p in parts]))
-    b = len(plants.object_mass_scale)
-    no_lag = jnp.zeros(b, jnp.int32), jnp.zeros((b, runner.n_windows_for(exp0)), jnp.int32)
-    args = (runner.mx, runner.d0, cat([p[0] for p in parts]), cat(tasks), plants, cat([p[2] for p in parts]),
-            cat([p[3] for p in parts]), *no_lag)  # fmt: skip
-    return _Program(fn, args, order, n_mc + 1)
+    worlds = engine.worlds(cat([p[0] for p in parts]), plants, cat([p[2] for p in parts]), cat([p[3] for p in parts]),
+                           runner.n_windows_for(exp0), dtype)  # fmt: skip
+    return _Program(fn, (runner.mx, runner.d0, cat(tasks), worlds), order, n_mc + 1)
 
 
 def _scaled_scene(scene, factor: float):
@@ -249,7 +248,7 @@ def _run_cpu(exp, names: list[str], n_mc: int, dtype) -> dict[str, dict[str, np.
     """Each world of each controller on the C engine."""
     import jax
 
-    from objimp_jax import metrics, rollout
+    from objimp_jax import c_loop, metrics
     from objimp_jax.experiments import batched
 
     runner = batched.Runner(exp, dtype)
@@ -260,11 +259,11 @@ def _run_cpu(exp, names: list[str], n_mc: int, dtype) -> dict[str, dict[str, np.
         worlds = []
         for i in range(n_mc + 1):
             one = jax.tree_util.tree_map(lambda x, i=i: x[i], (ctrls, noise, keys))
-            r = rollout.run_c(_scaled_scene(runner.scene, float(scale[i])), one[0], runner.task, runner.timing,
+            r = c_loop.run_c(_scaled_scene(runner.scene, float(scale[i])), one[0], runner.task, runner.timing,
                               n_windows, one[1], one[2])  # fmt: skip
             worlds.append(
                 jax.tree_util.tree_map(
-                    np.asarray, metrics.rollout_metrics(exp.kind, r, runner.scene.grasps, exp.bounds)
+                    np.asarray, metrics.rollout_metrics(exp.kind, r, runner.scene.nominal.grasps, exp.bounds)
                 )
             )
         out[n] = {k: np.stack([w[k] for w in worlds]) for k in worlds[0]}
@@ -305,7 +304,8 @@ def _run_all_gpu(pending, n_mc: int, dtype, save, bar) -> None:
 
 
 def run(args) -> dict[str, Any]:
-    from objimp_jax.experiments import batched
+    from objimp_jax import outputs, runtime
+    from objimp_jax.experiments import tables
 
     out = pathlib.Path(args.out)
     (out / "cells").mkdir(parents=True, exist_ok=True)
@@ -316,8 +316,8 @@ def run(args) -> dict[str, Any]:
     settings["precision"] = precision
     cells: dict[str, Any] = {}
     t_all = time.perf_counter()
-    with batched.precision(precision) as dtype:
-        versions = batched.versions()
+    with runtime.precision(precision) as dtype:
+        versions = tables.versions()
         # each cell says where it ran, so the cells of a run stopped early still do
         where = {"machine": _machine(args.device, versions), "versions": versions, "command": _command(args)}
         pending = []  # (experiment, speed, scaled experiment, Monte Carlo worlds, controllers to run)
@@ -346,7 +346,7 @@ def run(args) -> dict[str, Any]:
                    "duration_s": exp.duration, "settings": settings, "wall_s_group": wall,
                    "date_utc": _now(), **where, **_summary(exp.kind, res, n_mc, args.quick)}  # fmt: skip
             path = out / "cells" / f"{e}_{s}x_{n}.json"
-            batched.write_text(path, json.dumps(batched.jsonable(doc), indent=1) + "\n")
+            outputs.write_text(path, json.dumps(tables.jsonable(doc), indent=1) + "\n")
             cells[path.stem] = doc
 
         with progress.Bar(sum(len(p[-1]) for p in pending), "baselines", "cell") as bar:
@@ -377,11 +377,11 @@ def run(args) -> dict[str, Any]:
     for other in args.merge:
         runs += _merge(pathlib.Path(other), cells, also)
     doc = {**head, "runs": runs, "cells": cells, "also": also}
-    batched.write_text(out / "results.json", json.dumps(batched.jsonable(doc), indent=1) + "\n")
+    outputs.write_text(out / "results.json", json.dumps(tables.jsonable(doc), indent=1) + "\n")
     from objimp_jax.experiments.baselines import report
 
     report.plot(doc, out / "baselines.png")
-    batched.write_text(out / "RESULTS.md", report.markdown(doc))
+    outputs.write_text(out / "RESULTS.md", report.markdown(doc))
     if args.publish:
         for f in ("RESULTS.md", "baselines.png"):
             shutil.copyfile(out / f, HERE / f)
