@@ -218,7 +218,11 @@ def get(name: str) -> Experiment:
 # Gains tuned by ``objimp tune`` and shipped beside the configs (``objimp reproduce NAME
 # --gains tuned``; experiments/configs/README.md says how each was tuned and what it passes).
 TUNED = "tuned"
-TUNED_GAINS: dict[str, str] = {"aloha-descent": "tuned_aloha_descent.toml", "aloha-press": "tuned_aloha_press.toml"}
+TUNED_GAINS: dict[str, str] = {
+    "fig4": "tuned_fig4.toml",
+    "aloha-descent": "tuned_aloha_descent.toml",
+    "aloha-press": "tuned_aloha_press.toml",
+}
 
 
 def tuned_gains_file(name: str) -> pathlib.Path:

@@ -118,12 +118,16 @@ def test_a_short_press_detects_the_scale_and_presses():
 # ------------------------------------------------------------------ the shipped tuned gains
 
 
-def test_the_tuned_gains_ship_for_the_aloha_experiments_and_only_there(tmp_path, capsys):
+def test_the_tuned_gains_ship_for_fig4_and_the_aloha_experiments_and_only_there(tmp_path, capsys):
     """``--gains tuned`` reads the experiment's shipped file; an experiment without one is
     refused in one line before anything runs, with nothing written."""
     from objimp_jax import cli
 
-    assert sorted(paper.TUNED_GAINS) == ["aloha-descent", "aloha-press"]
+    assert sorted(paper.TUNED_GAINS) == ["aloha-descent", "aloha-press", "fig4"]
+    tuned_fig4 = config.load_gains_file(paper.tuned_gains_file("fig4"))
+    fig4 = paper.make_gains(paper.get("fig4"), load_scene("dual_bar"), **tuned_fig4)
+    assert float(fig4.kp[0]) == pytest.approx(1274.0219514725418, rel=1e-6)
+    assert float(fig4.int_ki[0]) == pytest.approx(1.608, rel=1e-3)
     g = config.load_gains_file(paper.tuned_gains_file("aloha-descent"))
     gains = paper.make_gains(paper.get("aloha-descent"), load_scene("aloha_bar"), **g)
     assert float(gains.kp[0]) == pytest.approx(9464.78, rel=1e-6) and float(gains.kv[0]) > 100.0
@@ -132,9 +136,9 @@ def test_the_tuned_gains_ship_for_the_aloha_experiments_and_only_there(tmp_path,
     paper_g = paper.make_gains(press, load_scene("aloha_scale"))
     assert not np.allclose(np.asarray(g.kv), np.asarray(paper_g.kv))  # tuned, not the paper's
     out = tmp_path / "out"
-    assert cli.main(["reproduce", "fig4", "--gains", "tuned", "--out", str(out)]) == 2
+    assert cli.main(["reproduce", "fig5", "--gains", "tuned", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "no tuned gains ship for 'fig4'" in err and not out.exists()
+    assert err.count("\n") == 0 and "no tuned gains ship for 'fig5'" in err and not out.exists()
 
 
 @pytest.mark.slow
