@@ -166,9 +166,12 @@ def test_run_c_compiles_once_per_layout():
 # rounding the closed loop amplifies: the precision check's held bar
 # (benchmarks/results/2026-12-15_precision-check_cpu.json) reads 0.14 N step to step and up
 # to 0.46 N from float64 on its largest axis, 0.024 N on its smallest. The other axes lose
-# 8 to 40 times less, and are held to their own figures.
+# 8 to 40 times less, and are held to their own figures. The figures are the largest over two
+# CPUs: float32's rounding follows the vector width XLA compiles for, and on an Intel Xeon with
+# AVX-512 (2026-12-22) the height's difference was 2.9e-6 m where the AMD EPYC's was 9.1e-7 m
+# (the other figures within those above).
 F32_GAP = {
-    "pos_err_max_m": (1.5e-6, 4.7e-6, 9.1e-7),
+    "pos_err_max_m": (1.5e-6, 4.7e-6, 2.9e-6),
     "int_force_max_N": (0.015, 0.61, 0.081),
     "int_moment_max_Nm": (0.045, 0.0039, 0.010),
     "rot_err_max_rad": 1.6e-6,
