@@ -300,8 +300,9 @@ def test_internal_force_measurement_and_clamped_integral():
     out, state = law.object_module(model(g, gs), state, meas, cmd)
     np.testing.assert_allclose(out.f_int_meas, squeeze, atol=1e-9)
     np.testing.assert_allclose(state.int_integral, -squeeze * DT, atol=1e-12)
+    step = jax.jit(law.object_module)  # 200 cycles: eagerly, each would dispatch op by op
     for _ in range(200):
-        out, state = law.object_module(model(g, gs), state, meas, cmd)
+        out, state = step(model(g, gs), state, meas, cmd)
     np.testing.assert_allclose(np.abs(np.asarray(state.int_integral)[[1, 7]]), 0.05, atol=1e-12)  # clamped
     # The PI pushes against the squeeze: arm 1 pulls less along +Y than the load split asks.
     np.testing.assert_allclose(out.F_wrist_d[0, 1] - out.F_wrist_d[1, 1], 2 * (-0.2 * 3.0 - 0.6 * 0.05), atol=1e-9)
