@@ -170,6 +170,8 @@ def _write_video(args: argparse.Namespace, trajectory) -> None:
 def _cmd_tune(args: argparse.Namespace) -> int:
     from objimp_jax.tuning import config, tune
 
+    if args.compare and args.gradient_check:
+        raise ObjimpError("tune: --compare and --gradient-check are two different runs; give one")
     if args.compare:
         from objimp_jax.tuning import compare
 
@@ -177,6 +179,17 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     if len(args.config) != 1 or (args.seeds, args.trials, args.batch) != (None, None, None):
         raise ObjimpError("tune takes one config; several configs, --seeds, --trials and --batch go with --compare")
     cfg = config.load_tune(args.config[0])  # every config error is raised before DIR is touched
+    if args.gradient_check:
+        from objimp_jax.tuning import gradcheck
+
+        doc = gradcheck.main(cfg, args.out, f"objimp tune {args.config[0]} --gradient-check --out {args.out}")
+        fine = sum(bool(p["agrees_at"]) for p in doc["params"].values())
+        print(
+            f"gradient check: {fine} of {len(doc['params'])} derivatives agree with central differences at some step; "
+            f"the objective {'falls' if doc['descends'] else 'does not fall'} along -g/|g| "
+            f"(steps {', '.join(f'{s:g}' for s in doc['descends']) or 'none'}) -> {args.out} (gradient_check.md)"
+        )
+        return 0
     ck = pathlib.Path(args.out) / tune.CHECKPOINT
     doc = tune.run_tune(cfg, args.out, checkpoint=ck)
     shutil.rmtree(ck, ignore_errors=True)  # complete: the report holds everything the checkpoint did
@@ -387,6 +400,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default 200)")  # fmt: skip
     t.add_argument("--batch", type=int, default=None, help="with --compare: Optuna trials asked and evaluated "
                    "at once (default 8)")  # fmt: skip
+    t.add_argument("--gradient-check", action="store_true", help="no tune: the forward-mode gradient at the start "
+                   "gains against central differences, and the objective along its descent direction "
+                   "(gradient_check.md, gradient_check.json)")  # fmt: skip
     t.add_argument("--device", default=None, choices=("cpu", "gpu"), help="where JAX runs (default: what it finds)")
     t.set_defaults(func=_cmd_tune)
     bl = sub.add_parser("baselines", help="the paper's law against the baselines it argues against (table, plot)")

@@ -36,6 +36,7 @@ RUN_FILES: dict[str, tuple[str, ...]] = {
     "montecarlo": ("summary.json",),
     "tune": ("tuned_gains.toml",),
     "compare": ("compare.json",),
+    "gradient-check": ("gradient_check.json",),
     "baselines": ("cells",),
 }
 

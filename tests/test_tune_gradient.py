@@ -293,3 +293,45 @@ def test_objimp_tune_resumes_from_its_checkpoint_in_out(problem, tmp_path, monke
             assert a["objective"] == b["objective"] and a["n_pass"] == b["n_pass"]
     objectives = [[h["objective"] for h in r["gradient"]["history"]] for r in (rep, whole)]
     assert objectives[0] == objectives[1]
+
+
+def test_objimp_tune_gradient_check_holds_the_tangent_against_central_differences(problem, tmp_path, capsys):
+    """``objimp tune --gradient-check`` on the same problem: its tangent is the fixture's
+    gradient (the same program and worlds); on this smooth 10 ms loop the central differences
+    converge on it (measured: at most 1.5e-3 of it at h = 0.1, 3.4e-5 at 0.001, where a
+    derivative below 1 % of |g| is compared with 1 % of |g|), and the objective falls along
+    −g/|g| as predicted to first order at the smallest step (measured 1e-5 of 2.6e-3)."""
+    import json
+
+    from objimp_jax import cli
+    from objimp_jax.tuning import gradcheck
+
+    prob, _, _, r = problem
+    cfg = tmp_path / "tune.toml"
+    cfg.write_text(TUNE_CONFIG)
+    out = tmp_path / "check"
+    assert cli.main(["tune", str(cfg), "--gradient-check", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "6 of 6 derivatives agree" in printed and "falls along" in printed
+    doc = json.loads((out / "gradient_check.json").read_text())
+    assert "# Gradient check: fig4" in (out / "gradient_check.md").read_text()
+    w = np.asarray(objective.robust_weights(r["J"], prob.spec.robust, prob.spec.cvar_alpha))
+    g = w @ np.asarray(r["jac"])
+    params = doc["params"]
+    assert list(params) == list(prob.space.labels())
+    np.testing.assert_allclose([p["tangent"] for p in params.values()], g, rtol=1e-12)
+    for label, p in params.items():
+        rel = p["relative_difference"]
+        assert rel["0.1"] < 5e-3 and rel["0.01"] < 2e-4 and rel["0.001"] < 2e-4, (label, rel)
+        assert p["agrees_at"] == ["0.1", "0.01", "0.001"]
+    first = doc["line"][0]
+    assert doc["descends"] == list(gradcheck.LINE)
+    assert abs(first["objective"] - first["predicted"]) < 0.02 * abs(first["change"])
+    assert doc["rollouts"] == CFG.n_train * (1 + len(gradcheck.STEPS) * 2 * len(params) + len(gradcheck.LINE))
+    # Refusals, in one line and before anything runs.
+    assert cli.main(["tune", str(cfg), "--gradient-check", "--compare", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--gradient-check" in err and not (tmp_path / "x").exists()
+    (tmp_path / "file").write_text("x")
+    assert cli.main(["tune", str(cfg), "--gradient-check", "--out", str(tmp_path / "file")]) == 2
+    assert "is a file" in capsys.readouterr().err
