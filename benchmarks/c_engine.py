@@ -15,7 +15,8 @@ import mujoco.batch
 import numpy as np
 
 from objimp_jax import c_loop, controller, records
-from objimp_jax.bench.common import Setup, cpu_model, log, median, now, scaled, tree_to, world_scales
+from objimp_jax.backends import cpu_model
+from objimp_jax.bench.common import Setup, log, median, now, scaled, tree_to, world_scales
 from objimp_jax.plant import actuator_order, sense
 
 _LAW_FNS: dict[int, tuple[Callable, Callable]] = {}

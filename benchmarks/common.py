@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import pathlib
-import platform
 import statistics
 import time
 from collections.abc import Callable, Sequence
@@ -18,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from objimp_jax import controller, mjx_loop
+from objimp_jax.backends import cpu_model
 from objimp_jax.experiments import paper
 from objimp_jax.plant import load_scene
 from objimp_jax.solvers import SOLVERS, apply_options
@@ -123,17 +122,6 @@ def time_runs(compiled: Callable, args: Sequence[Any], repeats: int, warmup: int
         out = jax.block_until_ready(compiled(*args))
         runs.append(now() - t)
     return runs, out
-
-
-def cpu_model() -> str:
-    """The host CPU's model name."""
-    try:
-        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def device_name(dev: Any) -> str:

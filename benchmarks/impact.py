@@ -25,7 +25,8 @@ import mujoco
 import numpy as np
 
 from objimp_jax import backends, c_loop, controller, metrics
-from objimp_jax.bench.common import cpu_model, log, now
+from objimp_jax.backends import cpu_model
+from objimp_jax.bench.common import log, now
 from objimp_jax.experiments import paper
 from objimp_jax.plant import load_scene
 

@@ -18,7 +18,7 @@ import numpy as np
 from mujoco import rollout as mj_rollout
 
 from objimp_jax import backends
-from objimp_jax.bench.common import cpu_model
+from objimp_jax.backends import cpu_model
 from objimp_jax.scenes import scene_path
 
 SCENES = ("dual_bar", "dual_bar_scale", "triple_rigid", "aloha_bar", "aloha_scale")

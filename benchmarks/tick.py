@@ -11,7 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from objimp_jax import controller, plant
-from objimp_jax.bench.common import Setup, cpu_model, median, now, time_runs, tree_to
+from objimp_jax.backends import cpu_model
+from objimp_jax.bench.common import Setup, median, now, time_runs, tree_to
 from objimp_jax.plant import sense
 
 PAPER_OBJECT_PERIOD_S = 2.2e-3

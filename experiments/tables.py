@@ -109,10 +109,16 @@ def write_results(
 
 
 def versions() -> dict[str, str]:
-    """The versions a job ran with (:func:`objimp_jax.backends.versions`) and its devices."""
+    """The versions a job ran with (:func:`objimp_jax.backends.versions`), its devices and
+    the host's CPU model."""
     from objimp_jax import backends
 
-    return {**backends.versions(), "device": str(jax.devices()[0]), "n_devices": str(len(jax.local_devices()))}
+    return {
+        **backends.versions(),
+        "device": str(jax.devices()[0]),
+        "n_devices": str(len(jax.local_devices())),
+        "host_cpu": backends.cpu_model(),
+    }
 
 
 def jsonable(x: Any) -> Any:

@@ -78,6 +78,20 @@ def describe() -> str:
     )
 
 
+def cpu_model() -> str:
+    """The host CPU's model name (``/proc/cpuinfo``; else what :mod:`platform` knows)."""
+    import pathlib
+    import platform
+
+    try:
+        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def versions() -> dict[str, str]:
     """Python's version and those of the packages a result depends on (the CUDA plugin's
     where one is installed): what every committed result records."""

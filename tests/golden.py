@@ -159,7 +159,7 @@ def unstable(value: Any, spread: Any) -> list[int]:
 def versions() -> dict[str, str]:
     """The versions and the CPU this process measures with."""
     from objimp_jax import backends
-    from objimp_jax.bench.common import cpu_model
+    from objimp_jax.backends import cpu_model
 
     return {**backends.versions(), "cpu": cpu_model()}
 

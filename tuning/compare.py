@@ -291,7 +291,8 @@ def markdown(doc: dict[str, Any]) -> str:
     v = doc["versions"]
     L = ["# objimp tune --compare", "",
          f"{doc['seeds']} seeds; search methods {doc['trials']} candidates each (Optuna's asked {doc['batch']} at a "
-         f"time); compute in world-rollout equivalents; {v.get('device', '')}, jax {v.get('jax', '')}, "
+         f"time); compute in world-rollout equivalents; {v.get('device', '')} "
+         f"({v.get('host_cpu', 'host CPU not recorded')}), jax {v.get('jax', '')}, "
          f"mujoco-mjx {v.get('mujoco-mjx', '')}, {doc['date']}.", ""]  # fmt: skip
     for name, p in doc["problems"].items():
         tc = p["tangent_cost"]

@@ -130,7 +130,8 @@ def markdown(doc: dict[str, Any], command: str) -> str:
             f"`{command}`: {doc['duration_s']:g} s, {doc['precision']}, {doc['n_worlds']} training worlds; "
             f"objective {doc['objective']:.6g}, |g| = {doc['gradient_norm']:.4g}; {doc['rollouts']} world rollouts "
             f"in {doc['seconds']:.0f} s ({doc['compile_s']:.0f} s compiling) on {doc['device']}, host of "
-            f"{doc['host']['cpus']} CPUs ({doc['host']['machine']}), {doc['host']['date']}; jax "
+            f"{doc['host']['cpus']} CPUs ({doc['versions'].get('host_cpu', doc['host']['machine'])}), "
+            f"{doc['host']['date']}; jax "
             f"{doc['versions'].get('jax')}, mujoco-mjx {doc['versions'].get('mujoco-mjx')}.",
             "",
             "## The tangent against central differences (half-step h in log gain; relative difference in brackets)",

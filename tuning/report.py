@@ -61,7 +61,7 @@ def markdown(doc: dict[str, Any]) -> str:
         f"{doc['duration_s']:g} s of {doc['experiment']} ({doc['scene']}), {doc['precision']}, solver "
         f"{doc['solver']['setting']}; {train_n} training worlds, {held_n} held-out worlds the tuner never saw; "
         f"objective: {doc['objective_spec']['form']} form, {doc['objective_spec']['robust']} over worlds. "
-        f"Device: {v['device']}, host of {host.get('cpus')} CPUs ({host.get('machine')}), "
+        f"Device: {v['device']}, host of {host.get('cpus')} CPUs ({v.get('host_cpu', host.get('machine'))}), "
         f"{host.get('date')}; jax {v['jax']}, mujoco {v['mujoco']}.",
         "",
         "## Gains",
