@@ -25,8 +25,8 @@ import jax
 import numpy as np
 
 from objimp_jax import outputs, runtime
-from objimp_jax.experiments import batched, tables
-from objimp_jax.tuning import evaluate, objective, tune
+from objimp_jax.experiments import tables
+from objimp_jax.tuning import objective, search, tune
 from objimp_jax.tuning.config import TuneConfig
 
 STEPS = (0.1, 0.01, 0.001)  # central-difference half-steps, in log gain
@@ -55,20 +55,13 @@ def check(cfg: TuneConfig, log: Any = print) -> dict[str, Any]:
         worlds = su.batch(range(n), cfg.mc)
         log(f"gradient check: {cfg.mc.common.experiment}, {n} training worlds, {su.space.size} parameters")
         r = prob.value_and_jacobian(su.theta0, worlds)
-        spec = prob.spec
-        robust = lambda v: float(objective.robust(np.asarray(v, float), spec.robust, spec.cvar_alpha))  # noqa: E731
-        w = np.asarray(objective.robust_weights(np.asarray(r["J"], float), spec.robust, spec.cvar_alpha))
-        J0, g = robust(r["J"]), w @ np.asarray(r["jac"], float)  # the tune's objective and its gradient
+        w = np.asarray(objective.robust_weights(np.asarray(r["J"], float), prob.spec.robust, prob.spec.cvar_alpha))
+        J0, g = search.robust_np(r["J"], prob.spec), w @ np.asarray(r["jac"], float)  # the tune's objective, gradient
         fd_pts, line_pts = _thetas(np.asarray(su.theta0), g)
         pts = np.concatenate([fd_pts.reshape(-1, g.size), line_pts])
-        sets = [prob.gains_of(th) for th in pts]
-        gains = jax.tree_util.tree_map(lambda *x: np.stack([np.asarray(v) for v in x]), *sets)
-        pair_gain, pair_world = np.repeat(np.arange(len(pts)), n), np.tile(np.arange(n), len(pts))
         log(f"gradient check: {len(pts)} gain sets x {n} worlds")
         # The tune's chunk, so that its compiled evaluation program serves here too.
-        chunk = batched.chunk_size(cfg.mc.common.chunk, max(n + cfg.n_heldout, 1), prob.runner.world_bytes)
-        res = evaluate.evaluate_pairs(prob, evaluate.take(gains, pair_gain), evaluate.take(worlds, pair_world), chunk)
-        J = np.array([robust(v) for v in np.asarray(res["J"], float).reshape(len(pts), n)])
+        J = search.search(prob, pts, worlds, n, tune.chunk_of(cfg, su))["objectives"]
     n_fd = fd_pts.shape[0] * fd_pts.shape[1] * 2
     J_fd = J[:n_fd].reshape(fd_pts.shape[:3])
     fd = (J_fd[..., 0] - J_fd[..., 1]) / (2 * np.asarray(STEPS))  # (P, steps)

@@ -192,6 +192,13 @@ def draw_worlds(mc: Any, k: int, n: int) -> list[Any]:
     return [montecarlo.sample_world(mc, k, w) for w in range(n)]
 
 
+def chunk_of(cfg: TuneConfig, su: Setup) -> int:
+    """(gains, world) pairs per batched evaluation of a tune of ``cfg``: one compiled shape
+    for every evaluation it runs (:func:`objimp_jax.experiments.batched.chunk_size`)."""
+    n_all = cfg.n_train + cfg.n_heldout
+    return batched.chunk_size(cfg.mc.common.chunk, max(n_all, 1), su.problem.runner.world_bytes)
+
+
 def setup(cfg: TuneConfig, dtype: Any) -> Setup:
     """The :class:`Setup` of ``cfg`` (worlds drawn as ``objimp montecarlo`` draws them)."""
     exp = exp_config.experiment_of(cfg.mc.common)
@@ -276,7 +283,7 @@ def _start(cfg: TuneConfig, dtype: Any, log: Any, checkpoint: Any, deadline: flo
         cfg=cfg, su=su, log=log, checkpoint=checkpoint, deadline=deadline, t_start=t_start,
         train=su.batch(range(cfg.n_train), cfg.mc), held=su.batch(range(cfg.n_train, n_all), cfg.mc),
         nominal=su.batch([0], nominal_cfg, [montecarlo.sample_world(nominal_cfg, su.scene.k, 0)]), feas=feas,
-        chunk=batched.chunk_size(cfg.mc.common.chunk, max(n_all, 1), problem.runner.world_bytes),
+        chunk=chunk_of(cfg, su),
         bar=progress.Bar(total, "tune", "rollout"),
     )  # fmt: skip
 
