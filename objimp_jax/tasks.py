@@ -15,7 +15,6 @@ from typing import Any, Protocol
 import jax.numpy as jnp
 from jax import Array
 
-from objimp_jax import se3
 from objimp_jax._pytree import pytree_dataclass
 from objimp_jax.commands import PoseProfile, pose_twist_accel, quintic
 from objimp_jax.law import Command
@@ -255,8 +254,3 @@ class SlidingContactTask:
 def com_command(cmd: Command) -> tuple[Array, Array]:
     """The commanded pose of the centre of mass implied by a command of C: ``(R_d, p_d − R_d r)``."""
     return cmd.R_d, cmd.p_d - cmd.R_d @ cmd.r_obj_contact
-
-
-def quat_of(R: Array) -> Array:
-    """Orientation as a ``(w, x, y, z)`` quaternion, for recording."""
-    return se3.rot_to_quat(R)

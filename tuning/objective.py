@@ -139,11 +139,6 @@ def bound_terms(kind: str, rec: Record, bounds: metrics.Bounds = metrics.PAPER_B
     return {"contact_force": f_err, "int_force": force}
 
 
-def normalised_terms(kind: str, rec: Record, bounds: metrics.Bounds = metrics.PAPER_BOUNDS) -> Array:
-    """(N,) every bounded quantity of one world over its bound (``bounds``), flattened (≥ 0)."""
-    return jnp.concatenate(list(bound_terms(kind, rec, bounds).values()))
-
-
 def world_components(spec: ObjectiveSpec, out: Rollout) -> tuple[Array, dict[str, Array]]:
     """The surrogate of one world as a sum of non-negative components, and its parts.
 
