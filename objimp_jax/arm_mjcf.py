@@ -53,6 +53,9 @@ class MjcfArm:
         q_min: (n,) lower joint limits (rad; -inf where the joint is not limited).
         q_max: (n,) upper joint limits (rad; +inf where not limited).
         tau_max: (n,) joint torque limits (N m), symmetric.
+        q_rest: (n,) rest posture (rad): what the arm module's null-space term holds the
+            self-motion of a redundant arm (n > 6) to (:func:`objimp_jax.law.null_space_torque`);
+            a scene's arm has its home posture. Unused for n = 6.
         tool_site: site id of the tool (wrist sensor) frame in ``model`` (static).
         link_bodies: body id in ``model`` of the link each joint moves, base outwards
             (static).
@@ -65,6 +68,7 @@ class MjcfArm:
     q_min: Array
     q_max: Array
     tau_max: Array
+    q_rest: Array
     tool_site: int = static_field()
     link_bodies: tuple[int, ...] = static_field()
 
@@ -137,6 +141,7 @@ def from_model(
     m_arm: mujoco.MjModel,
     tau_max: Sequence[float] | np.ndarray,
     dtype: Any = None,
+    q_rest: Sequence[float] | np.ndarray | None = None,
 ) -> MjcfArm:
     """The controller's model of one arm from a model of the arm alone
     (:func:`objimp_jax.mjcf_model.arm_alone`).
@@ -145,13 +150,14 @@ def from_model(
         m_arm: the arm alone, with one site named ``"tool"``.
         tau_max: (n,) joint torque limits (N m).
         dtype: floating dtype of all arrays; JAX's default float if ``None``.
+        q_rest: (n,) rest posture of the self-motion (rad); the model's ``qpos0`` if ``None``.
 
     Returns:
         The ``MjcfArm``.
 
     Raises:
         ObjimpError: if the model is not one serial arm with a ``"tool"`` site, or
-            ``tau_max`` has the wrong length or is not positive.
+            ``tau_max`` or ``q_rest`` has the wrong length or bad numbers.
     """
     if dtype is None:
         dtype = jnp.asarray(0.0).dtype
@@ -165,6 +171,9 @@ def from_model(
     tau = np.asarray(tau_max, dtype=float).reshape(-1)
     if tau.shape != (n,) or not np.all(tau > 0):
         raise ObjimpError(f"tau_max must be {n} positive torques, got {tau.tolist()}")
+    rest = np.asarray(m_arm.qpos0 if q_rest is None else q_rest, dtype=float).reshape(-1)
+    if rest.shape != (n,) or not np.all(np.isfinite(rest)):
+        raise ObjimpError(f"q_rest must be {n} finite joint positions, got {rest.tolist()}")
     limited = m_arm.jnt_limited[joints].astype(bool)
     lo = np.where(limited, m_arm.jnt_range[joints, 0], -np.inf)
     hi = np.where(limited, m_arm.jnt_range[joints, 1], np.inf)
@@ -179,6 +188,7 @@ def from_model(
         q_min=jnp.asarray(lo, dtype),
         q_max=jnp.asarray(hi, dtype),
         tau_max=jnp.asarray(tau, dtype),
+        q_rest=jnp.asarray(rest, dtype),
         tool_site=int(tool),
         link_bodies=tuple(int(m_arm.jnt_bodyid[j]) for j in joints),
     )

@@ -610,7 +610,7 @@ class ArmOutput:
 
 
 def damped_pinv(J: Array, sigma_min: Array, gains: Gains) -> Array:
-    """Damped least-squares inverse ``Jᵀ (J Jᵀ + λ² I)⁻¹`` (6, 6) with a damping ramp.
+    """Damped least-squares inverse ``Jᵀ (J Jᵀ + λ² I)⁻¹`` (n, 6) with a damping ramp.
 
     ``λ² = λ_max² (1 − (σ/σ_0)²)`` below ``σ_0 = sigma_threshold`` and 0 above
     (Nakamura and Hanafusa), so away from singularities the inverse is exact.
@@ -618,6 +618,27 @@ def damped_pinv(J: Array, sigma_min: Array, gains: Gains) -> Array:
     ratio = sigma_min / gains.sigma_threshold
     lam2 = jnp.where(ratio < 1.0, gains.dls_lambda**2 * (1.0 - ratio**2), 0.0)
     return J.T @ jnp.linalg.inv(J @ J.T + lam2 * jnp.eye(J.shape[0], dtype=J.dtype))
+
+
+def null_space_torque(
+    gains: Gains, arm: arm_model.ArmModel, J: Array, M: Array, q: Array, qd: Array, sigma_min: Array
+) -> Array:
+    """Eq. 16's redundancy term for an arm of n > 6 joints (scenes/README.md, "7-joint arms").
+
+    ``τ_null = (I − Jᵀ J̄ᵀ) M (−k (q − q_rest) − d q̇)`` with Khatib's dynamically consistent
+    inverse ``J̄ = M⁻¹ Jᵀ Λ``, ``Λ = (J M⁻¹ Jᵀ + λ² I)⁻¹``: ``J M⁻¹ τ_null = 0`` (with λ = 0),
+    so the torque moves the arm only in its self-motion, never the wrist, and drives that
+    motion toward the model's rest posture ``arm.q_rest`` (``k = posture_kp``,
+    ``d = posture_kv``). λ is the damped least-squares ramp of :func:`damped_pinv`, so near
+    a singularity the task-space inertia stays bounded.
+    """
+    ratio = sigma_min / gains.sigma_threshold
+    lam2 = jnp.where(ratio < 1.0, gains.dls_lambda**2 * (1.0 - ratio**2), 0.0)
+    Minv_JT = jnp.linalg.solve(M, J.T)  # (n, 6)
+    Lam = jnp.linalg.inv(J @ Minv_JT + lam2 * jnp.eye(J.shape[0], dtype=J.dtype))
+    J_bar = Minv_JT @ Lam  # (n, 6)
+    z = M @ (-gains.posture_kp * (q - arm.q_rest) - gains.posture_kv * qd)
+    return z - J.T @ (J_bar.T @ z)
 
 
 def arm_module(
@@ -629,17 +650,19 @@ def arm_module(
     F_wrist_d: Array,
     friction_eps: float = 1e-2,
 ) -> ArmOutput:
-    """Eq. 16 in joint space for one arm: ``τ = M q̈_d + h + Jᵀ F_wd + τ_friction``.
+    """Eq. 16 in joint space for one arm: ``τ = M q̈_d + h + Jᵀ F_wd + τ_friction (+ τ_null)``.
 
     ``q̈_d = J^{DLS} (V̇_wd − J̇ q̇)`` realises the desired wrist acceleration; ``Jᵀ F_wd``
     makes the hand push on the object with the desired wrench (the object pushes back
     with ``−F_wd``); the nominal joint friction is compensated at the measured ``q̇``
-    (eq. 16 has no friction term: the paper's arm model is ideal).
+    (eq. 16 has no friction term: the paper's arm model is ideal). An arm of more than 6
+    joints adds :func:`null_space_torque` (its model carries ``q_rest``); for 6 joints the
+    term is absent from the program (``J`` is square, its null space empty).
 
     Args:
       gains: the law's gains (DLS settings).
       arm: the controller's nominal model of this arm (wrist = its tool frame).
-      q, qd: (6,) joint positions and velocities.
+      q, qd: (n,) joint positions and velocities.
       Vdot_wrist_d: (6,) desired body acceleration of the wrist frame.
       F_wrist_d: (6,) desired wrench of the hand on the object, wrist axes.
       friction_eps: rad/s, smoothing width of the Coulomb friction compensation.
@@ -648,6 +671,8 @@ def arm_module(
     s_min = arm_model.min_singular_value(J)
     qdd_d = damped_pinv(J, s_min, gains) @ (Vdot_wrist_d - jdot_qdot)
     tau = M @ qdd_d + h + J.T @ F_wrist_d + arm_model.friction(arm, qd, friction_eps)
+    if J.shape[1] > J.shape[0]:  # static: a redundant arm
+        tau = tau + null_space_torque(gains, arm, J, M, q, qd, s_min)
     tau_c = jnp.clip(tau, -arm.tau_max, arm.tau_max)
     return ArmOutput(
         tau=tau_c,

@@ -59,6 +59,10 @@ class Gains:
         and the arm reports ``near_singular``.
       fext_filter_tau: () s, time constant of a first-order low-pass filter on the
         external-force estimate (0: no filter, the paper's law).
+      posture_kp: () 1/s², stiffness of a redundant arm's (n > 6 joints) self-motion about
+        its rest posture, in the null space of ``J`` (:func:`objimp_jax.law.null_space_torque`).
+        Unused for 6-joint arms.
+      posture_kv: () 1/s, damping of that self-motion. Unused for 6-joint arms.
       fext_mode: static, ``"commanded"`` or ``"ideal"``: the acceleration used in the
         external-force estimate (eq. 9).
       variant: static, the object module: ``"object_impedance"`` (this paper's law, the
@@ -81,6 +85,8 @@ class Gains:
     dls_lambda: Array
     sigma_threshold: Array
     fext_filter_tau: Array
+    posture_kp: Array
+    posture_kv: Array
     variant_index: Array
     fext_mode: str = static_field(default=FEXT_IDEAL)
     variant: str = static_field(default=VARIANT_LAW)
@@ -154,6 +160,8 @@ def make_gains(
     dls_lambda: float = 0.05,
     sigma_threshold: float = 0.02,
     fext_filter_tau: float = 0.0,
+    posture_kp: float = 25.0,
+    posture_kv: float = 10.0,
     fext_mode: str = FEXT_IDEAL,
     variant: str = VARIANT_LAW,
     dtype: Any = jnp.float32,
@@ -191,6 +199,8 @@ def make_gains(
         dls_lambda=jnp.asarray(dls_lambda, dtype),
         sigma_threshold=jnp.asarray(sigma_threshold, dtype),
         fext_filter_tau=jnp.asarray(fext_filter_tau, dtype),
+        posture_kp=jnp.asarray(posture_kp, dtype),
+        posture_kv=jnp.asarray(posture_kv, dtype),
         variant_index=jnp.asarray(VARIANTS.index(variant), jnp.int32),
         fext_mode=fext_mode,
         variant=variant,
@@ -214,6 +224,8 @@ def _rules(d: int) -> dict[str, tuple[tuple[int, ...], str]]:
         "dls_lambda": ((), "nonneg"),
         "sigma_threshold": ((), "positive"),
         "fext_filter_tau": ((), "nonneg"),
+        "posture_kp": ((), "nonneg"),
+        "posture_kv": ((), "nonneg"),
     }
 
 

@@ -41,7 +41,7 @@ from objimp_jax.errors import ObjimpError
 from objimp_jax.objects import ObjectParams
 
 SCALE_SENSOR = "scale_force"
-N_ARM_JOINTS = 6  # the arm module drives 6-joint arms (7 would need a null-space term)
+N_ARM_JOINTS = 6  # the jobs drive 6-joint arms (the arm module's null-space term takes n > 6: scenes/README.md)
 ARM_MODELS = ("auto", "dh", "mjcf")
 
 
@@ -379,7 +379,8 @@ def _nominal_arms(
         else:
             base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{a.prefix}base")
             m_arm = mjcf_model.arm_alone(m, base, a.ft_site)
-            params.append(arm_mjcf.from_model(m_arm, _tau_max(m, list(a.actuators))))
+            rest = d_home.qpos[a.qpos_adr]  # the home posture: where a redundant arm's self-motion rests
+            params.append(arm_mjcf.from_model(m_arm, _tau_max(m, list(a.actuators)), q_rest=rest))
     if len({jax.tree_util.tree_structure(p) for p in params}) > 1:
         raise ObjimpError("the scene's arms differ in structure: the controller's arm models must stack over arms")
     return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *params), "dh" if use_dh else "mjcf"

@@ -68,7 +68,7 @@ def test_validate_catches_gains_edited_after_construction():
 def test_gains_are_a_pytree_with_static_mode():
     g = params.make_gains(BAR, fext_mode="commanded")
     leaves, tree = jax.tree_util.tree_flatten(g)
-    assert len(leaves) == 13  # the twelve gains and the traced variant index
+    assert len(leaves) == 15  # the fourteen gains and the traced variant index
     assert g.variant_index.dtype == jnp.int32 and int(g.variant_index) == params.VARIANTS.index(g.variant)
     assert jax.tree_util.tree_unflatten(tree, leaves).fext_mode == "commanded"
     doubled = jax.tree_util.tree_map(lambda x: 2 * x, g)

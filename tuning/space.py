@@ -17,6 +17,7 @@ name                      size  sets
 ``q_weights``             k     one weight per arm (all of its components)
 ``ideal_mass``            1     ``m`` of the ideal object
 ``ideal_inertia``         3     principal moments of ``I_d`` (a diagonal matrix)
+``posture_kp``, ``_kv``   1     a redundant arm's self-motion stiffness / damping
 ========================  ====  ==================================================
 
 The PI gains may be 0 (the paper's law without the internal-force loop), which has no
@@ -42,12 +43,12 @@ LOG_FLOOR = 1.0e-3
 # name -> (gains field, which entries; "all" or a slice of a (6,) field)
 TUNABLE = (
     "kp", "kp_trans", "kp_rot", "kv", "kv_trans", "kv_rot", "int_kp", "int_ki", "q_weights", "ideal_mass",
-    "ideal_inertia",
+    "ideal_inertia", "posture_kp", "posture_kv",
 )  # fmt: skip
 _FIELD = {
     "kp": "kp", "kp_trans": "kp", "kp_rot": "kp", "kv": "kv", "kv_trans": "kv", "kv_rot": "kv",
     "int_kp": "int_kp", "int_ki": "int_ki", "q_weights": "q_weights", "ideal_mass": "ideal_mass",
-    "ideal_inertia": "ideal_inertia",
+    "ideal_inertia": "ideal_inertia", "posture_kp": "posture_kp", "posture_kv": "posture_kv",
 }  # fmt: skip
 _SIX = {"kp": slice(0, 6), "kv": slice(0, 6), "kp_trans": slice(0, 3), "kv_trans": slice(0, 3),
         "kp_rot": slice(3, 6), "kv_rot": slice(3, 6)}  # fmt: skip
@@ -164,7 +165,7 @@ def gains_kwargs(g: Gains, names: tuple[str, ...] | None = None) -> dict[str, An
     ``g`` (all of them, or those the tuned ``names`` touch), as plain lists and floats."""
     fields = (
         ["kp", "kv", "ideal_mass", "ideal_inertia", "q_weights", "int_kp", "int_ki", "int_limit", "null_damping",
-         "dls_lambda", "sigma_threshold", "fext_filter_tau"]
+         "dls_lambda", "sigma_threshold", "fext_filter_tau", "posture_kp", "posture_kv"]
         if names is None
         else list(dict.fromkeys(_FIELD[n] for n in names))
     )  # fmt: skip
