@@ -11,7 +11,10 @@ while it presses: :class:`objimp_jax.tasks.SlidingContactTask`); ``tri-rigid``,
 with the grasp set of ``scenes/triple_*.xml``); ``tri-frictionless-push`` (the third hand
 of tri-frictionless pushes along its contact normal, built up over ``push_ramp``; the law
 holds its null-space part, 2/3 of it); ``aloha-descent`` and ``aloha-press`` (ALOHA's two
-ViperX 300 s, bounds sized to the arm in :attr:`Experiment.bounds`).
+ViperX 300 s, bounds sized to the arm in :attr:`Experiment.bounds`); ``panda-descent`` and
+``panda-press`` (two 7-joint Franka Emika Pandas lower the bar, and press it on a scale with
+fig5's 10 N and bounds: the arm module's null-space term holds each arm's self-motion,
+``objimp_jax.law.null_space_torque``).
 
 Choices the paper leaves open: a quintic (minimum-jerk) profile after 0.3 s of holding,
 then 0.7 s of holding (digest §6.7); the ideal mass ``m_d = 1.0 kg`` (digest §6.4); the
@@ -172,6 +175,26 @@ EXPERIMENTS: dict[str, Experiment] = {
             move=dict(dp=(0.0, 0.0, -0.10), angle=0.0, t0=0.3, T=2.0),
             description="two ViperX 300 s lower a 0.4 kg bar 0.10 m along Z in 2.0 s (quintic)",
             bounds=ALOHA_DESCENT_BOUNDS,
+        ),
+        # Beyond the paper: two 7-joint Pandas (scenes/panda_bar.xml), the paper's bounds.
+        Experiment(
+            name="panda-descent",
+            scene="panda_bar",
+            kind="free",
+            gains=PAPER_EXP1_GAINS,
+            duration=3.0,
+            move=dict(dp=(0.0, 0.0, -0.10), angle=0.0, t0=0.3, T=2.0),
+            description="two 7-joint Franka Emika Pandas lower a 0.4 kg bar 0.10 m along Z in 2.0 s (quintic)",
+        ),
+        Experiment(
+            name="panda-press",
+            scene="panda_scale",
+            kind="contact",
+            gains=PAPER_EXP2_GAINS,
+            duration=6.0,
+            # fig5's timing: 0.06 m commanded in 3.0 s onto the pad 0.05 m below, contact near 2.39 s
+            move=dict(dp=(0.0, 0.0, -0.06), angle=0.0, t0=0.3, T=3.0, force=10.0, detect_force=2.0, ramp=0.5),
+            description="two 7-joint Pandas move the bar down onto a scale, detect it and press with 10 N",
         ),
         Experiment(
             name="aloha-press",

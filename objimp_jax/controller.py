@@ -153,7 +153,7 @@ def init_controller_state(ctrl: Controller, task: Task) -> ControllerState:
         obj_out=out,
         cmd=cmd,
         task_state=task.init_state(),
-        tau=zk,
+        tau=jnp.zeros(ctrl.arms.tau_max.shape, dtype),  # (k, n): n joints per arm
         near_singular=jnp.zeros((), bool),
         saturated=jnp.zeros((), bool),
     )

@@ -41,7 +41,7 @@ from objimp_jax.errors import ObjimpError
 from objimp_jax.objects import ObjectParams
 
 SCALE_SENSOR = "scale_force"
-N_ARM_JOINTS = 6  # the jobs drive 6-joint arms (the arm module's null-space term takes n > 6: scenes/README.md)
+N_ARM_JOINTS = 6  # the fewest joints an arm may have (more: the arm module's null-space term, law.null_space_torque)
 ARM_MODELS = ("auto", "dh", "mjcf")
 
 
@@ -416,14 +416,16 @@ def scene_from_model(name: str, m: mujoco.MjModel, arm_model: str = "auto") -> S
         ft = _id(m, mujoco.mjtObj.mjOBJ_SITE, f"{prefix}ft")
         base = _id(m, mujoco.mjtObj.mjOBJ_BODY, f"{prefix}base")
         chain = mjcf_model.chain_joints(m, base, ft)
-        if len(chain) != N_ARM_JOINTS:
+        n = len(chain)
+        if n < N_ARM_JOINTS or (arms and n != len(arms[0].qpos_adr)):
             raise ObjimpError(
-                f"arm {prefix.rstrip('_') or 'arm'!r} has {len(chain)} joints; the arm module drives {N_ARM_JOINTS}"
+                f"arm {prefix.rstrip('_') or 'arm'!r} has {n} joints; the arm module drives {N_ARM_JOINTS} or more, "
+                "the same number on every arm"
             )
-        jids = [_id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{prefix}j{j}") for j in range(1, 7)]
+        jids = [_id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{prefix}j{j}") for j in range(1, n + 1)]
         if chain != jids:
-            raise ObjimpError(f"joints {prefix}j1..j6 must be the chain from {prefix}base to {prefix}ft, in order")
-        acts = [_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{prefix}m{j}") for j in range(1, 7)]
+            raise ObjimpError(f"joints {prefix}j1..j{n} must be the chain from {prefix}base to {prefix}ft, in order")
+        acts = [_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{prefix}m{j}") for j in range(1, n + 1)]
         gname = f"grasp_{prefix.rstrip('_')}" if prefix else "grasp"
         gsite = _id(m, mujoco.mjtObj.mjOBJ_SITE, gname)
         if int(m.site_bodyid[gsite]) != obj_body:

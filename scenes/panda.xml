@@ -27,7 +27,10 @@
   along the fingers' closing direction (the hand's y): where objimp_jax.scenes.builder
   mounts the wrist force/torque sensor and a grasp holds. Site `flange` is the flange
   (link7's axes at z = 0.107 m, where Menagerie's attachment_site is): frame 7 of the
-  Robotics Toolbox's modified-DH Panda (tests/test_panda.py). Geometry: capsules for looks only (no collisions, no mass).
+  Robotics Toolbox's modified-DH Panda (tests/test_panda.py). Geometry: capsules for looks
+  only (no collisions, no mass). No keyframe (a scene's builder solves each arm's home);
+  Menagerie's home posture is q = (0, 0, 0, -1.57079, 0, 1.57079, -0.7853), the hand
+  pointing down in front of the base.
 -->
 <mujoco model="panda">
   <compiler angle="radian"/>
@@ -115,8 +118,4 @@
     <motor name="joint7" class="panda" joint="joint7" ctrlrange="-12 12"/>
   </actuator>
 
-  <keyframe>
-    <!-- Menagerie's home posture (hand pointing down in front of the base). -->
-    <key name="home" qpos="0 0 0 -1.57079 0 1.57079 -0.7853" ctrl="0 0 0 0 0 0 0"/>
-  </keyframe>
 </mujoco>

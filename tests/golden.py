@@ -58,6 +58,7 @@ EXPERIMENT_CASES = (
     ("fig5", "mjx"), ("fig5", "c"), ("fig5-slide", "c"),
     ("tri-mixed", "mjx"), ("tri-mixed", "c"), ("tri-rigid", "c"), ("tri-point", "c"),
     ("tri-frictionless", "c"), ("tri-frictionless-push", "c"), ("aloha-descent", "c"), ("aloha-press", "c"),
+    ("panda-descent", "c"), ("panda-press", "c"),
 )  # fmt: skip
 # The baselines on the short fig4 (C engine); "object_impedance" is fig4/c itself.
 VARIANT_CASES = (("variant-symmetric", "c"), ("variant-master_slave", "c"), ("variant-no_distribution", "c"))

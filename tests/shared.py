@@ -24,6 +24,7 @@ import contextlib
 import copy
 import dataclasses
 import functools
+import re
 from typing import Any
 
 import jax
@@ -37,11 +38,11 @@ import objimp_jax as oj
 # 0.15 s; the three-arm plate: as dual_bar.
 HORIZON = {"dual_bar": 0.25, "dual_bar_scale": 1.9}
 HORIZON.update({f"triple_{k}": 0.25 for k in ("rigid", "point", "mixed", "frictionless")})
-# ALOHA (C engine only: an MJX compile of the MJCF arms takes minutes on a CPU): the bar's
+# ALOHA and the Pandas (C engine only: an MJX compile of the MJCF arms takes minutes on a CPU): the bar's
 # descent as the others'; the press 6 cm down in 0.5 s onto the pad 5 cm below (contact
 # near 0.40 s), the force ramped over 0.2 s, judged from 0.5 s after contact (the
 # experiment's 1 s would leave no window in 1.1 s: SHORT_BOUNDS) for the last 0.2 s.
-HORIZON.update({"aloha_bar": 0.25, "aloha_scale": 1.1})
+HORIZON.update({"aloha_bar": 0.25, "aloha_scale": 1.1, "panda_bar": 0.25, "panda_scale": 1.1})
 FREE_MOVE = {"t0": 0.05, "T": 0.15}
 CONTACT_MOVE = {"dp": (0.0, 0.0, -0.14), "t0": 0.05, "T": 0.9, "ramp": 0.2}
 SHORT_MOVES: dict[str, dict[str, Any]] = {
@@ -55,12 +56,17 @@ SHORT_MOVES: dict[str, dict[str, Any]] = {
         for k in ("rigid", "point", "mixed", "frictionless", "frictionless-push")
     },
     "aloha-descent": {"dp": (0.0, 0.0, -0.015), **FREE_MOVE},
+    "panda-descent": {"dp": (0.0, 0.0, -0.015), **FREE_MOVE},
     "aloha-press": {"dp": (0.0, 0.0, -0.06), "t0": 0.05, "T": 0.5, "ramp": 0.2},
+    "panda-press": {"dp": (0.0, 0.0, -0.06), "t0": 0.05, "T": 0.5, "ramp": 0.2},
 }
 
 
 # Bounds changed for a short run (the rest are the experiment's own).
-SHORT_BOUNDS: dict[str, dict[str, Any]] = {"aloha-press": {"settle_after_contact": 0.5}}
+SHORT_BOUNDS: dict[str, dict[str, Any]] = {
+    "aloha-press": {"settle_after_contact": 0.5},
+    "panda-press": {"settle_after_contact": 0.5},
+}
 
 
 def experiment(name: str) -> Any:
@@ -139,3 +145,16 @@ def compile_events():
         yield seen
     finally:
         jax.monitoring.unregister_event_duration_listener(listener)
+
+
+_NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
+
+
+def same_text_and_numbers(a: str, b: str, rtol: float = 1e-12, atol: float = 1e-15) -> bool:
+    """The text between the numbers equal, the numbers within ``rtol`` (plus ``atol``): the
+    scenes' poses are computed, and their last digits are rounding (another release of
+    MuJoCo's kinematics writes 0.31550005951873394 for 0.3155000595187339)."""
+    if _NUMBER.split(a) != _NUMBER.split(b):
+        return False
+    x, y = (np.array([float(v) for v in _NUMBER.findall(s)]) for s in (a, b))
+    return x.shape == y.shape and bool(np.all(np.abs(x - y) <= atol + rtol * np.abs(y)))

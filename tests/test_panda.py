@@ -19,14 +19,17 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+import shared
 
 from objimp_jax import arm_mjcf, grasp, law, mjcf_model, params, se3
+from objimp_jax.api import run as oj_run
 from objimp_jax.scenes import scene_path
 from objimp_jax.xla_options import jit as mjcf_jit  # XLA's level for MJCF arm models
 
 pytestmark = [pytest.mark.slow, pytest.mark.usefixtures("_x64")]  # conftest.py
 
 TAU_MAX = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # Franka's data sheet, N m
+HOME = (0.0, 0.0, 0.0, -1.57079, 0.0, 1.57079, -0.7853)  # Menagerie's home posture (scenes/panda.xml)
 TOL = 1e-9  # MJX against the C engine, float64 (relative to each quantity's largest entry, or 1)
 N_CONFIGS = 8
 I3 = np.eye(3)
@@ -42,8 +45,7 @@ NO_POSTURE = GAINS.replace(posture_kp=jnp.zeros((), jnp.float64), posture_kv=jnp
 def panda():
     m = mujoco.MjModel.from_xml_path(str(scene_path("panda")))
     m_arm = mjcf_model.arm_alone(m, m.body("link0").id, m.site("ft_mount").id)
-    home = m.key("home").qpos.copy()
-    return m, arm_mjcf.from_model(m_arm, TAU_MAX, dtype=jnp.float64, q_rest=home)
+    return m, arm_mjcf.from_model(m_arm, TAU_MAX, dtype=jnp.float64, q_rest=HOME)
 
 
 def _rel(a, b) -> float:
@@ -206,3 +208,69 @@ def test_the_posture_term_stops_the_self_motion_drifting_under_a_push(panda, nul
     assert abs(coord["none"][-1]) > 1.5
     assert abs(coord["posture"][-1]) < 0.15 and abs(coord["posture"][-1] - coord["posture"][-300]) < 5e-3
     assert max(errs.max() for _, errs in runs.values()) < 1e-3
+
+
+# ------------------------------------------------------------------ the scene of two Pandas
+
+
+def test_the_build_script_reproduces_the_committed_scene():
+    from objimp_jax.scenes import build_panda
+
+    for name, xml in build_panda.scenes().items():
+        assert shared.same_text_and_numbers(xml, scene_path(name.removesuffix(".xml")).read_text()), name
+
+
+def test_the_scene_loads_two_seven_joint_arms_at_their_rest_posture():
+    """``panda_bar``: two MJCF arm models of 7 joints, each resting at its home (the
+    builder's solution from Menagerie's home posture), the same angles for both (the
+    half-turn symmetry), with the placement's margins over the 0.10 m descent as
+    documented (smallest singular value of the tool Jacobian 0.503, nearest joint limit
+    32.1°)."""
+    from objimp_jax.plant import load_scene
+    from objimp_jax.scenes import build_panda
+
+    scene = load_scene("panda_bar")
+    assert scene.k == 2 and scene.arm_model == "mjcf" and all(len(a.qpos_adr) == 7 for a in scene.arms)
+    rest = np.asarray(scene.nominal.arms.q_rest, float)
+    np.testing.assert_allclose(rest[0], scene.home_qpos[scene.arms[0].qpos_adr], atol=1e-6)  # float32 model
+    np.testing.assert_allclose(rest[0], rest[1], atol=1e-6)
+    r = build_panda.margins()
+    assert r["sigma_min"] == pytest.approx(0.503, abs=1e-3) and np.degrees(r["limit_rad"]) == pytest.approx(
+        32.1, abs=0.1
+    )
+    # The scene and the arm alone stop their IK at points of the self-motion 1.1e-6 rad apart.
+    np.testing.assert_allclose(r["q_home"], scene.home_qpos[scene.arms[0].qpos_adr], atol=5e-6)
+
+
+def test_arms_of_different_joint_counts_are_refused_in_one_line(tmp_path):
+    """The arm models stack over arms (one shape): a Panda beside a ViperX 300 s (6 joints)
+    builds, and is refused at load naming the arm that differs."""
+    from objimp_jax.errors import ObjimpError
+    from objimp_jax.plant import load_scene_file
+    from objimp_jax.scenes import build_aloha, build_panda
+    from objimp_jax.scenes.builder import ArmSpec, build_scene
+
+    left, _ = build_panda.arms()
+    right = ArmSpec(
+        name="right", mjcf=build_aloha.ARM_FILE, sensor_site=build_aloha.SENSOR_SITE, grasp_site="right",
+        base_pos=(0.40, 0.0, 0.05), base_quat=(0, 0, 0, 1), q_init=build_aloha.Q_INIT,
+    )  # fmt: skip
+    path = tmp_path / "mixed.xml"
+    path.write_text(build_scene([left, right], build_panda.bar(), name="mixed"))
+    with pytest.raises(ObjimpError, match=r"^arm 'right' has 6 joints; .*the same number on every arm$"):
+        load_scene_file(path)
+
+
+def test_the_posture_term_does_no_work_on_the_object():
+    """The short panda-descent on the C engine (tests/shared.py) with the posture term and
+    without it (``posture_kp = posture_kv = 0``): the bar's path is the same to 1e-9 m
+    (measured: 2.4e-10 m; the torques are held between ticks, so not 0) while the arms move
+    differently (their joint paths apart by up to 1.7e-4 rad: the self-motion the posture
+    term drives)."""
+    exp = shared.experiment("panda-descent")
+    on = shared.run("panda-descent", "c")
+    off = oj_run(exp, gains={"posture_kp": 0.0, "posture_kv": 0.0}, engine="c")
+    a, b = on["rollout"].records, off["rollout"].records
+    d_obj = np.abs(np.asarray(a.obj_pos) - np.asarray(b.obj_pos)).max()
+    d_q = np.abs(np.asarray(a.q) - np.asarray(b.q)).max()
+    assert d_obj < 1e-9 and d_q > 5e-5, (d_obj, d_q)

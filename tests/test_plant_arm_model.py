@@ -40,14 +40,15 @@ def test_a_bad_choice_or_file_is_refused(tmp_path):
         load_scene_file(tmp_path / "nowhere.xml")
 
 
-def test_a_seven_joint_arm_is_refused(tmp_path):
-    """The arm module drives 6 joints; a 7th (here on the left hand) is refused at load."""
+def test_a_joint_out_of_the_chains_order_is_refused(tmp_path):
+    """A 7th joint on the left hand, named left_j7 but placed before left_j6: the joints
+    j1..j7 must be the chain from the base to the sensor, in order."""
     xml = scene_path("aloha_bar").read_text()
     seventh = '<joint name="left_j7" axis="0 0 1" range="-1 1"/>\n'
     xml = xml.replace('<joint name="left_j6"', seventh + '<joint name="left_j6"', 1)
     path = tmp_path / "seven.xml"
     path.write_text(xml)
-    with pytest.raises(ObjimpError, match=r"arm 'left' has 7 joints; the arm module drives 6"):
+    with pytest.raises(ObjimpError, match=r"joints left_j1..j7 must be the chain from left_base to left_ft, in order"):
         load_scene_file(path)
 
 

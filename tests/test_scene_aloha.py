@@ -4,13 +4,12 @@ own, and gravity is held at home within the servos' torque limits."""
 
 from __future__ import annotations
 
-import re
-
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+import shared
 
 from objimp_jax import grasp
 from objimp_jax.arm_mjcf import MjcfArm
@@ -63,28 +62,15 @@ def _arm(scene, i):
     return jax.tree_util.tree_map(lambda x: x[i], scene.nominal.arms)
 
 
-_NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
-
-
-def _same_text_and_numbers(a: str, b: str, rtol: float = 1e-12, atol: float = 1e-15) -> bool:
-    """The text between the numbers equal, the numbers within ``rtol`` (plus ``atol``): the
-    scenes' poses are computed, and their last digits are rounding (another release of
-    MuJoCo's kinematics writes 0.31550005951873394 for 0.3155000595187339)."""
-    if _NUMBER.split(a) != _NUMBER.split(b):
-        return False
-    x, y = (np.array([float(v) for v in _NUMBER.findall(s)]) for s in (a, b))
-    return x.shape == y.shape and bool(np.all(np.abs(x - y) <= atol + rtol * np.abs(y)))
-
-
 def test_the_build_script_reproduces_the_committed_scenes():
     for name, xml in build_aloha.scenes().items():
-        assert _same_text_and_numbers(xml, scene_path(name.removesuffix(".xml")).read_text()), name
+        assert shared.same_text_and_numbers(xml, scene_path(name.removesuffix(".xml")).read_text()), name
 
 
 def test_the_scene_comparison_tells_a_moved_number_from_rounding():
-    assert _same_text_and_numbers('pos="0.3155000595187339 1e-27"', 'pos="0.31550005951873394 7e-28"')
-    assert not _same_text_and_numbers('pos="0.3155"', 'pos="0.3156"')
-    assert not _same_text_and_numbers('pos="0.3155"', 'quat="0.3155"')
+    assert shared.same_text_and_numbers('pos="0.3155000595187339 1e-27"', 'pos="0.31550005951873394 7e-28"')
+    assert not shared.same_text_and_numbers('pos="0.3155"', 'pos="0.3156"')
+    assert not shared.same_text_and_numbers('pos="0.3155"', 'quat="0.3155"')
 
 
 def test_scenes_are_known_and_load_with_mjcf_arm_models(scene):
