@@ -63,9 +63,9 @@ differ from the controller's nominal models, which stay the scene's:
     object_com          plant: m, the object's centre of mass moved, object frame, (3,)
     grasp_pos           plant: m, each grasp point moved on the object, object frame, (k, 3)
     grasp_rot           plant: rad, each rigid grasp turned (rotation vector, object frame), (k, 3)
-    link_mass_scale     plant: factor on each arm link's mass and inertia (> 0), (k, 6)
-    damping_scale       plant: factor on each arm joint's viscous damping (>= 0), (k, 6)
-    frictionloss_scale  plant: factor on each arm joint's Coulomb friction (>= 0), (k, 6);
+    link_mass_scale     plant: factor on each arm link's mass and inertia (> 0), (k, n)
+    damping_scale       plant: factor on each arm joint's viscous damping (>= 0), (k, n)
+    frictionloss_scale  plant: factor on each arm joint's Coulomb friction (>= 0), (k, n);
                         no effect where the scene's is zero (fig4, fig5 run without it)
     control_delay       physics steps (rounded, >= 0): each arm tick's torques reach the
                         motors this many steps late (the previous ones held meanwhile)
@@ -122,10 +122,10 @@ UNCERTAIN_KEYS = (
     "object_com", "grasp_pos", "grasp_rot", "link_mass_scale", "damping_scale", "frictionloss_scale",
     "control_delay", "period_jitter",
 )  # fmt: skip
-# Shapes of the per-world draws ("k": one row per arm).
+# Shapes of the per-world draws ("k": one row per arm; "n": one column per joint of an arm).
 UNCERTAIN_SHAPES: dict[str, tuple[Any, ...]] = {
     "wrench_bias": ("k", 3), "object_com": (3,), "grasp_pos": ("k", 3), "grasp_rot": ("k", 3),
-    "link_mass_scale": ("k", 6), "damping_scale": ("k", 6), "frictionloss_scale": ("k", 6),
+    "link_mass_scale": ("k", "n"), "damping_scale": ("k", "n"), "frictionloss_scale": ("k", "n"),
 }  # fmt: skip
 POSITIVE_UNCERTAIN = ("object_mass_scale", "model_mass_scale", "link_mass_scale")
 NONNEG_UNCERTAIN = ("wrench_std", "q_std", "damping_scale", "frictionloss_scale", "control_delay", "period_jitter")
@@ -443,9 +443,9 @@ def _scene_dt(exp) -> float:
     return load_scene(exp.scene, coulomb_scale=exp.coulomb_scale).dt
 
 
-def _validate_gains(common: Common, overrides: list[dict[str, Any]], where: str) -> None:
+def _validate_gains(common: Common, overrides: list[dict[str, Any]], where: str) -> Any:
     """Build every configuration's gains once (on the CPU, in numpy-sized arrays), so that a
-    non-positive or misshapen gain is refused before anything runs."""
+    non-positive or misshapen gain is refused before anything runs; returns the scene."""
     from objimp_jax.experiments import paper
     from objimp_jax.plant import load_scene
 
@@ -462,6 +462,20 @@ def _validate_gains(common: Common, overrides: list[dict[str, Any]], where: str)
         except (ObjimpError, TypeError) as e:
             msg = str(e).splitlines()[0] if str(e) else type(e).__name__
             raise ObjimpError(f"{where}: gains: {msg}" + (f" (configuration {o})" if o else "")) from None
+    return scene
+
+
+def _check_joint_counts(dists: dict[str, Dist], scene: Any, where: str) -> None:
+    """Per-joint bounds (shape ``("k", "n")``) with one value per joint of the scene's arms."""
+    n = len(scene.arms[0].qpos_adr)
+    for name, d in dists.items():
+        if "n" not in UNCERTAIN_SHAPES.get(name, ()):
+            continue
+        for b in ("low", "high", "mean", "std"):
+            v = getattr(d, b)
+            if isinstance(v, tuple) and len(v) != n:
+                per = f"one per joint of {scene.name}'s arms"
+                raise ObjimpError(f"{where}: uncertain.{name}.{b}: expected {n} values ({per}), got {len(v)}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -490,18 +504,19 @@ class MonteCarloConfig:
     raw: dict[str, Any]
 
 
-def _bound(v: Any, where: str, size: int | None, nonneg: bool = False) -> float | tuple[float, ...]:
-    """A number, or a list of ``size`` numbers (one per entry of the quantity's last axis)."""
+def _bound(v: Any, where: str, size: int | str | None, nonneg: bool = False) -> float | tuple[float, ...]:
+    """A number, or a list of ``size`` numbers (one per entry of the quantity's last axis;
+    ``"n"``: one per joint, any length here, held to the scene's joint count when drawn)."""
     if not isinstance(v, list):
         return number(v, where, nonneg=nonneg)
     if size is None:
         raise ObjimpError(f"{where}: a list of values is for a quantity with components; this one is a number")
-    if len(v) != size:
+    if size != "n" and len(v) != size:
         raise ObjimpError(f"{where}: expected {size} values (one per entry of its last axis), got {len(v)}")
     return tuple(number(x, f"{where}[{i}]", nonneg=nonneg) for i, x in enumerate(v))
 
 
-def _dist(v: Any, where: str, size: int | None = None) -> Dist:
+def _dist(v: Any, where: str, size: int | str | None = None) -> Dist:
     if not isinstance(v, dict):
         raise ObjimpError(f"{where}: expected a table {{dist, low, high}}, got {v!r}")
     check_keys(v, DIST_KEYS, where)
@@ -526,10 +541,11 @@ def _dist(v: Any, where: str, size: int | None = None) -> Dist:
     return Dist(kind, low, high)
 
 
-def _last_axis(name: str) -> int | None:
-    """The length of an uncertain quantity's last axis (None: a number, or one per arm)."""
+def _last_axis(name: str) -> int | str | None:
+    """The length of an uncertain quantity's last axis (``"n"``: one per joint; None: a
+    number, or one per arm)."""
     shape = UNCERTAIN_SHAPES.get(name, ())
-    return shape[-1] if shape and isinstance(shape[-1], int) else None
+    return shape[-1] if shape and shape[-1] != "k" else None
 
 
 def parse_montecarlo(
@@ -556,7 +572,7 @@ def parse_montecarlo(
     for k in NONNEG_UNCERTAIN:
         if k in dists and np.any(dists[k].array("low") < 0):
             raise ObjimpError(f"{where}: uncertain.{k}: low must not be negative, got {dists[k].low}")
-    _validate_gains(common, [{}], where)
+    _check_joint_counts(dists, _validate_gains(common, [{}], where), where)
     if common.gains_file is not None and GAINS_FILE_TABLE not in raw:
         table = {k: list(v) if isinstance(v, tuple) else v for k, v in common.gains.items()
                  if k not in raw.get("gains", {})}  # fmt: skip

@@ -82,12 +82,13 @@ def _draw(d: Dist, key: jax.Array, shape: tuple[int, ...] = ()) -> np.ndarray:
     return np.clip(d.array("mean") + d.array("std") * z, low, high)
 
 
-def _shape(name: str, k: int) -> tuple[int, ...]:
-    return tuple(k if n == "k" else n for n in UNCERTAIN_SHAPES.get(name, ()))
+def _shape(name: str, k: int, n: int) -> tuple[int, ...]:
+    return tuple({"k": k, "n": n}.get(a, a) for a in UNCERTAIN_SHAPES.get(name, ()))
 
 
-def sample_world(cfg: MonteCarloConfig, k: int, world: int) -> dict[str, np.ndarray]:
-    """The uncertain quantities of one world (nominal where the config leaves one out).
+def sample_world(cfg: MonteCarloConfig, k: int, world: int, n: int) -> dict[str, np.ndarray]:
+    """The uncertain quantities of one world of ``k`` arms of ``n`` joints (nominal where
+    the config leaves one out).
 
     Each quantity draws from its own stream ``fold_in(world_key, position in
     UNCERTAIN_KEYS)``; ``control_delay`` and ``period_jitter`` are whole physics steps.
@@ -95,7 +96,7 @@ def sample_world(cfg: MonteCarloConfig, k: int, world: int) -> dict[str, np.ndar
     kw = world_key(cfg.seed, world)
     out = {}
     for j, name in enumerate(UNCERTAIN_KEYS):
-        shape = _shape(name, k)
+        shape = _shape(name, k, n)
         if name in cfg.uncertain:
             v = np.asarray(_draw(cfg.uncertain[name], jax.random.fold_in(kw, j), shape))
         else:
@@ -147,9 +148,9 @@ def _run(cfg: MonteCarloConfig, out: pathlib.Path, force: bool, dtype: Any) -> d
     exp = experiment_of(cfg.common)
     fp = fingerprint(cfg.raw)
     runner = make_runner(cfg, dtype)
-    k = runner.scene.k
+    k, n_joints = runner.scene.k, perturb.n_joints(runner.scene)
     ctrl0 = runner.controller()
-    draws = [sample_world(cfg, k, w) for w in range(cfg.n_worlds)]
+    draws = [sample_world(cfg, k, w, n_joints) for w in range(cfg.n_worlds)]
 
     def run_chunk(idx: np.ndarray) -> dict[str, np.ndarray]:
         return runner(world_batch(cfg, runner, ctrl0, draws, idx))
@@ -436,7 +437,7 @@ def replay(path: str | pathlib.Path, out: str | pathlib.Path, solver: str | None
     with runtime.precision(cfg.common.precision) as dtype:
         exp = experiment_of(cfg.common)
         runner = make_runner(cfg, dtype)
-        draw = sample_world(cfg, runner.scene.k, w)
+        draw = sample_world(cfg, runner.scene.k, w, perturb.n_joints(runner.scene))
         one = jax.tree_util.tree_map(lambda x: x[0], world_batch(cfg, runner, runner.controller(), {w: draw}, [w]))
         lat = (one.delay, one.jitter) if runner.latency else ()
         run = mjx_loop.make_mjx_rollout(runner.scene, runner.timing, runner.n_windows)

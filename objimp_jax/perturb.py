@@ -41,8 +41,6 @@ from objimp_jax._pytree import pytree_dataclass
 from objimp_jax.errors import ObjimpError
 from objimp_jax.plant import Scene, scale_object
 
-N_LINKS = 6
-
 
 @pytree_dataclass
 class PlantPerturbation:
@@ -54,9 +52,10 @@ class PlantPerturbation:
       grasp_pos: (k, 3) m, each grasp point moved on the object, object frame.
       grasp_rot: (k, 3) rad, each rigid grasp's orientation turned by this rotation vector,
         object frame (ignored for point-contact grasps, which carry no orientation).
-      link_mass_scale: (k, 6) factor on the mass and inertia of each arm's links 1–6.
-      damping_scale: (k, 6) factor on each arm joint's viscous damping.
-      frictionloss_scale: (k, 6) factor on each arm joint's Coulomb friction.
+      link_mass_scale: (k, n) factor on the mass and inertia of each arm's links 1–n
+        (n joints per arm, :func:`n_joints`).
+      damping_scale: (k, n) factor on each arm joint's viscous damping.
+      frictionloss_scale: (k, n) factor on each arm joint's Coulomb friction.
     """
 
     object_mass_scale: Array
@@ -68,13 +67,18 @@ class PlantPerturbation:
     frictionloss_scale: Array
 
 
+def n_joints(scene: Scene) -> int:
+    """Joints per arm of ``scene`` (the same on every arm: ``plant.load_scene`` checks)."""
+    return len(scene.arms[0].qpos_adr)
+
+
 def nominal(scene: Scene, dtype: Any = jnp.float32) -> PlantPerturbation:
     """The identity perturbation: the plant is the scene."""
-    k = scene.k
+    k, n = scene.k, n_joints(scene)
     z, one = lambda *s: jnp.zeros(s, dtype), lambda *s: jnp.ones(s, dtype)
     return PlantPerturbation(
         object_mass_scale=one(), object_com=z(3), grasp_pos=z(k, 3), grasp_rot=z(k, 3),
-        link_mass_scale=one(k, N_LINKS), damping_scale=one(k, N_LINKS), frictionloss_scale=one(k, N_LINKS),
+        link_mass_scale=one(k, n), damping_scale=one(k, n), frictionloss_scale=one(k, n),
     )  # fmt: skip
 
 
@@ -128,14 +132,15 @@ def _grasp_eqs(scene: Scene) -> tuple[_GraspEq | None, ...]:
 
 
 def _link_bodies(scene: Scene) -> np.ndarray:
-    """(k, 6) body ids of each arm's links 1–6."""
-    m = scene.model
+    """(k, n) body ids of each arm's links 1–n."""
+    m, n = scene.model, n_joints(scene)
     ids = [
-        [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{a.prefix}link{j}") for j in range(1, 7)] for a in scene.arms
+        [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{a.prefix}link{j}") for j in range(1, n + 1)]
+        for a in scene.arms
     ]
     ids = np.asarray(ids)
     if np.any(ids < 0):
-        raise ObjimpError(f"scene {scene.name!r}: every arm needs bodies <prefix>link1..link6")
+        raise ObjimpError(f"scene {scene.name!r}: every arm needs bodies <prefix>link1..link{n}")
     return ids
 
 
@@ -181,7 +186,7 @@ def offset_grasps(mx: Any, scene: Scene, dpos: Array, drot: Array) -> Any:
 
 
 def scale_links(mx: Any, scene: Scene, factor: Array) -> Any:
-    """The arms' links 1–6 with ``factor[i, j]`` times their mass and inertia (the
+    """The arms' links 1–n with ``factor[i, j]`` times their mass and inertia (the
     controller's arm models keep the nominal ones)."""
     ids = _link_bodies(scene).reshape(-1)
     f = factor.reshape(-1).astype(mx.body_mass.dtype)
@@ -191,7 +196,7 @@ def scale_links(mx: Any, scene: Scene, factor: Array) -> Any:
 
 
 def scale_friction(mx: Any, scene: Scene, damping: Array, frictionloss: Array) -> Any:
-    """The arm joints' viscous damping and Coulomb friction scaled per joint, (k, 6) each."""
+    """The arm joints' viscous damping and Coulomb friction scaled per joint, (k, n) each."""
     dofs = np.concatenate([a.dof_adr for a in scene.arms])
     dtype = mx.dof_damping.dtype
     return mx.replace(
@@ -207,8 +212,8 @@ class _HomeFrames:
 
     R_obj: np.ndarray
     hand_origin: np.ndarray  # (k, 3)
-    q0: np.ndarray  # (k, 6)
-    qpos_adr: np.ndarray  # (k, 6)
+    q0: np.ndarray  # (k, n)
+    qpos_adr: np.ndarray  # (k, n)
 
 
 def _home_frames(scene: Scene) -> _HomeFrames:
@@ -233,8 +238,9 @@ NEWTON_STEPS = 3
 def held_home(scene: Scene, qpos: Array, p: PlantPerturbation) -> Array:
     """The home ``qpos`` with every arm's joints turned so that its hand holds the object
     (at its home pose) through the moved grasp of ``p``: ``NEWTON_STEPS`` Newton steps on
-    the tool pose with the arm's kinematics (the plant's, which no perturbation changes).
-    Without grasp offsets it returns ``qpos`` itself."""
+    the tool pose (minimum-norm ones for an arm of more than 6 joints) with the arm's
+    kinematics (the plant's, which no perturbation changes). Without grasp offsets it
+    returns ``qpos`` itself."""
     h = _home_frames(scene)
     dtype = qpos.dtype
     R_obj = jnp.asarray(h.R_obj, dtype)
@@ -256,7 +262,9 @@ def held_home(scene: Scene, qpos: Array, p: PlantPerturbation) -> Array:
         for _ in range(NEWTON_STEPS):
             R, pos = params.fk(q)
             e = jnp.concatenate([R.T @ (p_d - pos), se3.so3_log(R.T @ R_d)])
-            q = q + jnp.linalg.solve(params.body_jacobian(q), e)
+            J = params.body_jacobian(q)
+            # A redundant arm (n > 6): the minimum-norm step, which keeps it near its home.
+            q = q + (jnp.linalg.solve(J, e) if J.shape[1] == 6 else J.T @ jnp.linalg.solve(J @ J.T, e))
         moved = jnp.any(p.grasp_pos[i] != 0) | jnp.any(p.grasp_rot[i] != 0)
         qpos = qpos.at[h.qpos_adr[i]].set(jnp.where(moved, q, qpos[h.qpos_adr[i]]))
     return qpos

@@ -151,8 +151,8 @@ def test_the_object_lag_reaches_the_timing():
 def test_world_draws_are_deterministic_bounded_and_independent_of_n_worlds():
     c = config.parse_montecarlo(config.tomllib.loads(MC))
     big = config.parse_montecarlo(config.tomllib.loads(MC.replace("n_worlds = 8", "n_worlds = 80")))
-    a = [montecarlo.sample_world(c, 2, w) for w in range(8)]
-    b = [montecarlo.sample_world(big, 2, w) for w in range(8)]
+    a = [montecarlo.sample_world(c, 2, w, 6) for w in range(8)]
+    b = [montecarlo.sample_world(big, 2, w, 6) for w in range(8)]
     for x, y in zip(a, b, strict=True):
         for k in x:
             np.testing.assert_array_equal(x[k], y[k])
@@ -293,7 +293,7 @@ def test_static_axis_errors(tmp_path, edit, message):
         ("control_delay = {low = -1, high = 2}", "control_delay: low must not be negative"),
         ("damping_scale = {low = -0.5, high = 1.0}", "damping_scale: low must not be negative"),
         ("grasp_rott = {low = 0.0, high = 0.1}", "did you mean 'grasp_rot'?"),
-        ("link_mass_scale = {low = [1.0, 1.0], high = 1.1}", "link_mass_scale.low: expected 6 values"),
+        ("link_mass_scale = {low = [1.0, 1.0], high = 1.1}", "link_mass_scale.low: expected 6 values (one per joint"),
         ("control_delay = {low = [0, 1], high = 2}", "a list of values is for a quantity with components"),
         ("link_mass_scale = {low = [1, 1, 1, 0, 1, 1], high = 1.1}", "link_mass_scale: low must be positive"),
         ("object_com = {low = [0.0, 0.0, 0.1], high = [0.1, 0.1, 0.0]}", "is below low"),
@@ -321,7 +321,7 @@ def test_new_draws_have_their_shapes_and_bounds_and_leave_the_others_alone():
     shapes = {"object_com": (3,), "grasp_pos": (2, 3), "grasp_rot": (2, 3), "link_mass_scale": (2, 6)}
     delays = set()
     for w in range(48):  # every delay 0..4 (each has 1/8 or 1/4 of the mass) is drawn
-        a, b = montecarlo.sample_world(plain, 2, w), montecarlo.sample_world(full, 2, w)
+        a, b = montecarlo.sample_world(plain, 2, w, 6), montecarlo.sample_world(full, 2, w, 6)
         for k in ("object_mass_scale", "wrench_bias", "q_std"):
             np.testing.assert_array_equal(a[k], b[k])  # own streams: unchanged by the new ones
         for k, s in shapes.items():
@@ -331,7 +331,7 @@ def test_new_draws_have_their_shapes_and_bounds_and_leave_the_others_alone():
         assert a["control_delay"] == 0 and np.all(a["link_mass_scale"] == 1.0)
         assert b["control_delay"].dtype == np.int32
         delays.add(int(b["control_delay"]))
-        np.testing.assert_array_equal(montecarlo.sample_world(full, 2, w)["grasp_rot"], b["grasp_rot"])
+        np.testing.assert_array_equal(montecarlo.sample_world(full, 2, w, 6)["grasp_rot"], b["grasp_rot"])
     assert delays == {0, 1, 2, 3, 4}
 
 
@@ -345,14 +345,14 @@ def test_per_component_bounds_bound_every_arm_and_keep_scalar_bounds_bit_for_bit
     same = config.parse_montecarlo(config.tomllib.loads(MC + "link_mass_scale = {low = 1.0, high = 1.1}\n"))
     spread = []
     for w in range(16):
-        d = montecarlo.sample_world(c, 2, w)["link_mass_scale"]
+        d = montecarlo.sample_world(c, 2, w, 6)["link_mass_scale"]
         assert d.shape == (2, 6) and np.all(d >= lows) and np.all(d <= highs)
         assert np.all(d[:, 0] == 1.0)  # a range of one value
         spread.append(d)
         u = (d[:, 1:] - 1.0) / (np.asarray(highs[1:]) - 1.0)  # the same unit draws as a scalar range
-        v = (montecarlo.sample_world(same, 2, w)["link_mass_scale"][:, 1:] - 1.0) / 0.1
+        v = (montecarlo.sample_world(same, 2, w, 6)["link_mass_scale"][:, 1:] - 1.0) / 0.1
         np.testing.assert_allclose(u, v, rtol=1e-6, atol=1e-6)
-        assert np.all(montecarlo.sample_world(c, 2, w)["object_com"] == 0.0)
+        assert np.all(montecarlo.sample_world(c, 2, w, 6)["object_com"] == 0.0)
     assert np.ptp(np.stack(spread)[:, :, 4]) > 0.5  # link 5's range is wide
 
 
@@ -432,7 +432,7 @@ def test_world_draws_and_sensor_noise_do_not_depend_on_the_precision():
     draws, noisy = {}, {}
     for prec in ("float32", "float64"):
         with runtime.precision(prec) as dtype:
-            draws[prec] = [montecarlo.sample_world(full, 2, w) for w in range(4)]
+            draws[prec] = [montecarlo.sample_world(full, 2, w, 6) for w in range(4)]
             draws[prec].append(montecarlo.jitter_of(full, 3, 2, 50))
             z = jnp.zeros((2, 6), dtype)
             s = plant.Sensed(R_world_obj=jnp.eye(3, dtype=dtype), p_world_obj=jnp.zeros(3, dtype),

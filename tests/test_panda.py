@@ -14,6 +14,8 @@ module's null-space term (eq. 16 for n > 6, :func:`objimp_jax.law.null_space_tor
 
 from __future__ import annotations
 
+import pathlib
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -274,3 +276,19 @@ def test_the_posture_term_does_no_work_on_the_object():
     d_obj = np.abs(np.asarray(a.obj_pos) - np.asarray(b.obj_pos)).max()
     d_q = np.abs(np.asarray(a.q) - np.asarray(b.q)).max()
     assert d_obj < 1e-9 and d_q > 5e-5, (d_obj, d_q)
+
+
+def test_per_joint_draws_take_the_scenes_joint_count():
+    """The shipped Panda Monte Carlo config draws 7 link factors per arm; a list of 6 for
+    the 7-joint scene is refused in one line when the config is read."""
+    from objimp_jax.errors import ObjimpError
+    from objimp_jax.experiments import config, montecarlo, paper
+
+    path = pathlib.Path(paper.__file__).resolve().parent / "configs" / "montecarlo_panda_descent.toml"
+    raw = config.load_toml(path)
+    draw = montecarlo.sample_world(config.parse_montecarlo(raw, base=path.parent), 2, 0, 7)
+    assert draw["link_mass_scale"].shape == (2, 7) and np.all(np.abs(draw["link_mass_scale"] - 1.0) <= 0.1)
+    assert draw["damping_scale"].shape == (2, 7) and np.all(draw["damping_scale"] == 1.0)  # not drawn: nominal
+    raw["uncertain"]["link_mass_scale"] = {"dist": "uniform", "low": [0.9] * 6, "high": [1.1] * 6}
+    with pytest.raises(ObjimpError, match=r"uncertain\.link_mass_scale\.low: expected 7 values \(one per joint of"):
+        config.parse_montecarlo(raw, base=path.parent)

@@ -232,7 +232,7 @@ def run_compare(cfgs: list[TuneConfig], names: list[str], out: str | pathlib.Pat
                     prob["seeds"][str(s)] = {m: dict(done[k]) for m, k in keys.items()}
                     continue
                 su = tune.setup(cfg, dtype) if su is None else su
-                train = su.batch(range(cfg.n_train), mc_s, tune.draw_worlds(mc_s, su.scene.k, cfg.n_train))
+                train = su.batch(range(cfg.n_train), mc_s, tune.draw_worlds(mc_s, su.scene, cfg.n_train))
                 chunk = batched.chunk_size(cfg.mc.common.chunk, cfg.n_train, su.problem.runner.world_bytes)
                 if f"{fp}:cost" not in done:
                     c = _tangent_cost(su.problem, su.theta0, train, cfg.n_train, chunk)

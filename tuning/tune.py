@@ -39,7 +39,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from objimp_jax import engine, outputs, programs, progress, runtime
+from objimp_jax import engine, outputs, perturb, programs, progress, runtime
 from objimp_jax.experiments import batched, feasibility, montecarlo, paper, tables
 from objimp_jax.experiments import config as exp_config
 from objimp_jax.params import Gains
@@ -187,9 +187,9 @@ class Setup:
         return montecarlo.world_batch(mc, self.problem.runner, ctrl0, ds, np.asarray(list(idx)))
 
 
-def draw_worlds(mc: Any, k: int, n: int) -> list[Any]:
-    """Worlds ``0 … n−1`` of the Monte Carlo config ``mc`` for ``k`` arms."""
-    return [montecarlo.sample_world(mc, k, w) for w in range(n)]
+def draw_worlds(mc: Any, scene: Any, count: int) -> list[Any]:
+    """Worlds ``0 … count−1`` of the Monte Carlo config ``mc`` for the arms of ``scene``."""
+    return [montecarlo.sample_world(mc, scene.k, w, perturb.n_joints(scene)) for w in range(count)]
 
 
 def chunk_of(cfg: TuneConfig, su: Setup) -> int:
@@ -218,7 +218,7 @@ def setup(cfg: TuneConfig, dtype: Any) -> Setup:
         timing,
     )
     lows, highs = _box(cfg, space, theta0)
-    draws = draw_worlds(cfg.mc, scene.k, cfg.n_train + cfg.n_heldout)
+    draws = draw_worlds(cfg.mc, scene, cfg.n_train + cfg.n_heldout)
     return Setup(exp, scene, base, space, theta0, lows, highs, timing, problem, draws)
 
 
@@ -282,7 +282,7 @@ def _start(cfg: TuneConfig, dtype: Any, log: Any, checkpoint: Any, deadline: flo
     return _Tune(
         cfg=cfg, su=su, log=log, checkpoint=checkpoint, deadline=deadline, t_start=t_start,
         train=su.batch(range(cfg.n_train), cfg.mc), held=su.batch(range(cfg.n_train, n_all), cfg.mc),
-        nominal=su.batch([0], nominal_cfg, [montecarlo.sample_world(nominal_cfg, su.scene.k, 0)]), feas=feas,
+        nominal=su.batch([0], nominal_cfg, draw_worlds(nominal_cfg, su.scene, 1)), feas=feas,
         chunk=chunk_of(cfg, su),
         bar=progress.Bar(total, "tune", "rollout"),
     )  # fmt: skip
