@@ -42,7 +42,7 @@ from typing import Any, ClassVar
 import jax
 import numpy as np
 
-from objimp_jax import backends, outputs, perturb, programs
+from objimp_jax import backends, outputs, programs
 from objimp_jax.bench.common import device_name, log, now
 from objimp_jax.errors import ObjimpError
 
@@ -236,7 +236,7 @@ def part_montecarlo(ctx: dict[str, Any]) -> dict[str, Any]:
         runner = montecarlo.make_runner(cfg, dtype)
         chunk = batched.chunk_size(cfg.common.chunk, cfg.n_worlds, runner.world_bytes)
         idx = np.arange(min(chunk, cfg.n_worlds))
-        draws = [montecarlo.sample_world(cfg, runner.scene.k, int(w), perturb.n_joints(runner.scene)) for w in idx]
+        draws = [montecarlo.sample_world(cfg, runner.scene.k, int(w), runner.scene.n_joints) for w in idx]
         args = runner.program_args(montecarlo.world_batch(cfg, runner, runner.controller(), draws, idx))
         programs.forget()  # what a second run of the command, a new process, would read
         t = now()

@@ -23,7 +23,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from objimp_jax import controller, perturb, plant, runtime
+from objimp_jax import controller, plant, runtime
 from objimp_jax.backends import mjx
 from objimp_jax.bench.common import log, now
 from objimp_jax.bench.solver_check import CONTROL, SCALES
@@ -76,8 +76,7 @@ def monte_carlo(path: str | pathlib.Path) -> dict[str, Any]:
             runner = montecarlo.make_runner(cfg, dtype)
             ctrl0 = runner.controller()
             draws = [
-                montecarlo.sample_world(cfg, runner.scene.k, w, perturb.n_joints(runner.scene))
-                for w in range(cfg.n_worlds)
+                montecarlo.sample_world(cfg, runner.scene.k, w, runner.scene.n_joints) for w in range(cfg.n_worlds)
             ]
             inputs = montecarlo.world_batch(cfg, runner, ctrl0, draws, np.arange(cfg.n_worlds))
             t0 = now()

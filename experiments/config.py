@@ -467,7 +467,7 @@ def _validate_gains(common: Common, overrides: list[dict[str, Any]], where: str)
 
 def _check_joint_counts(dists: dict[str, Dist], scene: Any, where: str) -> None:
     """Per-joint bounds (shape ``("k", "n")``) with one value per joint of the scene's arms."""
-    n = len(scene.arms[0].qpos_adr)
+    n = scene.n_joints
     for name, d in dists.items():
         if "n" not in UNCERTAIN_SHAPES.get(name, ()):
             continue

@@ -148,7 +148,7 @@ def _run(cfg: MonteCarloConfig, out: pathlib.Path, force: bool, dtype: Any) -> d
     exp = experiment_of(cfg.common)
     fp = fingerprint(cfg.raw)
     runner = make_runner(cfg, dtype)
-    k, n_joints = runner.scene.k, perturb.n_joints(runner.scene)
+    k, n_joints = runner.scene.k, runner.scene.n_joints
     ctrl0 = runner.controller()
     draws = [sample_world(cfg, k, w, n_joints) for w in range(cfg.n_worlds)]
 
@@ -437,7 +437,7 @@ def replay(path: str | pathlib.Path, out: str | pathlib.Path, solver: str | None
     with runtime.precision(cfg.common.precision) as dtype:
         exp = experiment_of(cfg.common)
         runner = make_runner(cfg, dtype)
-        draw = sample_world(cfg, runner.scene.k, w, perturb.n_joints(runner.scene))
+        draw = sample_world(cfg, runner.scene.k, w, runner.scene.n_joints)
         one = jax.tree_util.tree_map(lambda x: x[0], world_batch(cfg, runner, runner.controller(), {w: draw}, [w]))
         lat = (one.delay, one.jitter) if runner.latency else ()
         run = mjx_loop.make_mjx_rollout(runner.scene, runner.timing, runner.n_windows)

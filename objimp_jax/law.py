@@ -609,14 +609,17 @@ class ArmOutput:
     saturated: Array
 
 
-def damped_pinv(J: Array, sigma_min: Array, gains: Gains) -> Array:
-    """Damped least-squares inverse ``Jᵀ (J Jᵀ + λ² I)⁻¹`` (n, 6) with a damping ramp.
-
-    ``λ² = λ_max² (1 − (σ/σ_0)²)`` below ``σ_0 = sigma_threshold`` and 0 above
-    (Nakamura and Hanafusa), so away from singularities the inverse is exact.
-    """
+def dls_damping(sigma_min: Array, gains: Gains) -> Array:
+    """The damping ``λ²`` of the damped least-squares inverses: ``λ_max² (1 − (σ/σ_0)²)``
+    below ``σ_0 = sigma_threshold`` and 0 above (Nakamura and Hanafusa), so away from
+    singularities the inverses are exact."""
     ratio = sigma_min / gains.sigma_threshold
-    lam2 = jnp.where(ratio < 1.0, gains.dls_lambda**2 * (1.0 - ratio**2), 0.0)
+    return jnp.where(ratio < 1.0, gains.dls_lambda**2 * (1.0 - ratio**2), 0.0)
+
+
+def damped_pinv(J: Array, sigma_min: Array, gains: Gains) -> Array:
+    """Damped least-squares inverse ``Jᵀ (J Jᵀ + λ² I)⁻¹`` (n, 6), λ² of :func:`dls_damping`."""
+    lam2 = dls_damping(sigma_min, gains)
     return J.T @ jnp.linalg.inv(J @ J.T + lam2 * jnp.eye(J.shape[0], dtype=J.dtype))
 
 
@@ -629,11 +632,10 @@ def null_space_torque(
     inverse ``J̄ = M⁻¹ Jᵀ Λ``, ``Λ = (J M⁻¹ Jᵀ + λ² I)⁻¹``: ``J M⁻¹ τ_null = 0`` (with λ = 0),
     so the torque moves the arm only in its self-motion, never the wrist, and drives that
     motion toward the model's rest posture ``arm.q_rest`` (``k = posture_kp``,
-    ``d = posture_kv``). λ is the damped least-squares ramp of :func:`damped_pinv`, so near
+    ``d = posture_kv``). λ² is :func:`dls_damping`'s, as in :func:`damped_pinv`, so near
     a singularity the task-space inertia stays bounded.
     """
-    ratio = sigma_min / gains.sigma_threshold
-    lam2 = jnp.where(ratio < 1.0, gains.dls_lambda**2 * (1.0 - ratio**2), 0.0)
+    lam2 = dls_damping(sigma_min, gains)
     Minv_JT = jnp.linalg.solve(M, J.T)  # (n, 6)
     Lam = jnp.linalg.inv(J @ Minv_JT + lam2 * jnp.eye(J.shape[0], dtype=J.dtype))
     J_bar = Minv_JT @ Lam  # (n, 6)

@@ -53,7 +53,7 @@ class PlantPerturbation:
       grasp_rot: (k, 3) rad, each rigid grasp's orientation turned by this rotation vector,
         object frame (ignored for point-contact grasps, which carry no orientation).
       link_mass_scale: (k, n) factor on the mass and inertia of each arm's links 1–n
-        (n joints per arm, :func:`n_joints`).
+        (n joints per arm, ``Scene.n_joints``).
       damping_scale: (k, n) factor on each arm joint's viscous damping.
       frictionloss_scale: (k, n) factor on each arm joint's Coulomb friction.
     """
@@ -67,14 +67,9 @@ class PlantPerturbation:
     frictionloss_scale: Array
 
 
-def n_joints(scene: Scene) -> int:
-    """Joints per arm of ``scene`` (the same on every arm: ``plant.load_scene`` checks)."""
-    return len(scene.arms[0].qpos_adr)
-
-
 def nominal(scene: Scene, dtype: Any = jnp.float32) -> PlantPerturbation:
     """The identity perturbation: the plant is the scene."""
-    k, n = scene.k, n_joints(scene)
+    k, n = scene.k, scene.n_joints
     z, one = lambda *s: jnp.zeros(s, dtype), lambda *s: jnp.ones(s, dtype)
     return PlantPerturbation(
         object_mass_scale=one(), object_com=z(3), grasp_pos=z(k, 3), grasp_rot=z(k, 3),
@@ -133,7 +128,7 @@ def _grasp_eqs(scene: Scene) -> tuple[_GraspEq | None, ...]:
 
 def _link_bodies(scene: Scene) -> np.ndarray:
     """(k, n) body ids of each arm's links 1–n."""
-    m, n = scene.model, n_joints(scene)
+    m, n = scene.model, scene.n_joints
     ids = [
         [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{a.prefix}link{j}") for j in range(1, n + 1)]
         for a in scene.arms

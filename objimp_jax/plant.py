@@ -131,6 +131,11 @@ class Scene:
     def k(self) -> int:
         return len(self.arms)
 
+    @property
+    def n_joints(self) -> int:
+        """Joints per arm (the same on every arm: :func:`scene_from_model` checks)."""
+        return len(self.arms[0].qpos_adr)
+
 
 def _id(m: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
     i = mujoco.mj_name2id(m, kind, name)

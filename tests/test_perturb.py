@@ -141,7 +141,7 @@ def test_moved_grasps_start_held(scene, mx):
 
 def test_link_masses_change_the_mass_matrix_as_the_c_engine_does(scene, mx):
     rng = np.random.default_rng(0)
-    f = jnp.asarray(rng.uniform(0.7, 1.4, (scene.k, perturb.n_joints(scene))))
+    f = jnp.asarray(rng.uniform(0.7, 1.4, (scene.k, scene.n_joints)))
     mx_p = perturb.scale_links(mx, scene, f)
     q = scene.home_qpos.copy()
     for a in scene.arms:
@@ -163,7 +163,7 @@ def test_link_masses_change_the_mass_matrix_as_the_c_engine_does(scene, mx):
     np.testing.assert_allclose(M - M_nom, full_m(_c_copy(scene, mx_p)) - full_m(scene.model), atol=1e-10)
     # One factor on all of arm 0's links scales its joint-space inertia, armature aside
     # (the flange and sensor bodies, 1e-7 kg, are not links); arm 1 is untouched.
-    g = jnp.ones((scene.k, perturb.n_joints(scene))).at[0].set(1.3)
+    g = jnp.ones((scene.k, scene.n_joints)).at[0].set(1.3)
     M0, *_ = _mass_matrix()(mx, jnp.asarray(q))
     M1, *_ = _mass_matrix()(perturb.scale_links(mx, scene, g), jnp.asarray(q))
     i0, i1 = np.ix_(scene.arms[0].dof_adr, scene.arms[0].dof_adr), np.ix_(scene.arms[1].dof_adr, scene.arms[1].dof_adr)

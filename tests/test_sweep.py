@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import shared
 
-from objimp_jax import perturb, runtime
+from objimp_jax import runtime
 from objimp_jax.experiments import config, montecarlo, sweep, tables
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("dual_bar")]
@@ -258,7 +258,7 @@ def test_latency_delays_the_torques(tmp_path):
     cfg = _mc(NO_LATENCY)
     with runtime.precision("float64") as dtype:
         runner = montecarlo.make_runner(cfg, dtype)
-        draw = montecarlo.sample_world(cfg, runner.scene.k, 0, perturb.n_joints(runner.scene))
+        draw = montecarlo.sample_world(cfg, runner.scene.k, 0, runner.scene.n_joints)
         worlds = montecarlo.world_batch(cfg, runner, runner.controller(), [draw, draw], [0, 1])
         n = runner.n_windows
 

@@ -39,7 +39,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from objimp_jax import engine, outputs, perturb, programs, progress, runtime
+from objimp_jax import engine, outputs, programs, progress, runtime
 from objimp_jax.experiments import batched, feasibility, montecarlo, paper, tables
 from objimp_jax.experiments import config as exp_config
 from objimp_jax.params import Gains
@@ -189,7 +189,7 @@ class Setup:
 
 def draw_worlds(mc: Any, scene: Any, count: int) -> list[Any]:
     """Worlds ``0 … count−1`` of the Monte Carlo config ``mc`` for the arms of ``scene``."""
-    return [montecarlo.sample_world(mc, scene.k, w, perturb.n_joints(scene)) for w in range(count)]
+    return [montecarlo.sample_world(mc, scene.k, w, scene.n_joints) for w in range(count)]
 
 
 def chunk_of(cfg: TuneConfig, su: Setup) -> int:
