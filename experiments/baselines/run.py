@@ -161,9 +161,9 @@ def _inputs(runner, overrides: dict[str, Any], n_mc: int):
     """Batched inputs (world 0 nominal, 1..n_mc sampled) for one controller."""
     from objimp_jax.experiments import montecarlo
 
-    k = runner.scene.k
-    draws = [montecarlo.sample_world(_mc(False), k, 0)] + [
-        montecarlo.sample_world(_mc(True), k, w) for w in range(1, n_mc + 1)
+    k, n = runner.scene.k, runner.scene.n_joints
+    draws = [montecarlo.sample_world(_mc(False), k, 0, n)] + [
+        montecarlo.sample_world(_mc(True), k, w, n) for w in range(1, n_mc + 1)
     ]
     ctrl0 = runner.controller(**overrides)
     return montecarlo.world_inputs(_mc(True), runner, ctrl0, draws, np.arange(n_mc + 1))
