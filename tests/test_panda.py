@@ -263,6 +263,7 @@ def test_arms_of_different_joint_counts_are_refused_in_one_line(tmp_path):
         load_scene_file(path)
 
 
+@pytest.mark.xdist_group("panda_bar")  # with golden panda-descent/c: one run of the short descent (tests/shared.py)
 def test_the_posture_term_does_no_work_on_the_object():
     """The short panda-descent on the C engine (tests/shared.py) with the posture term and
     without it (``posture_kp = posture_kv = 0``): the bar's path is the same to 1e-9 m
