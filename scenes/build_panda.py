@@ -27,6 +27,16 @@ import pathlib
 import mujoco
 import numpy as np
 
+from objimp_jax.scenes.build_aloha import (
+    BAR_INERTIA,
+    BAR_LENGTH,
+    BAR_MASS,
+    BAR_RADIUS,
+    R_HALF_TURN,
+    R_LEFT,
+    SCALE_GAP,
+    SCALE_PAD_HALF,
+)
 from objimp_jax.scenes.builder import ArmSpec, ObjectSpec, ScaleSpec, build_scene
 
 HERE = pathlib.Path(__file__).resolve().parent
@@ -41,25 +51,9 @@ DESCENT = 0.10  # m, the descent over which the margins are taken
 # Menagerie's home posture, from which the home pose is solved.
 Q_INIT = (0.0, 0.0, 0.0, -1.57079, 0.0, 1.57079, -0.7853)
 
-# The bar: ALOHA's (scenes/build_aloha.py), an aluminium rod 0.40 m long, 22 mm across,
-# 0.40 kg; body x along the bar. The Panda carries 3 kg: the load is far inside it.
-BAR_MASS = 0.40
-BAR_LENGTH = 0.40
-BAR_RADIUS = 0.011
-BAR_INERTIA = (
-    BAR_MASS * BAR_RADIUS**2 / 2,
-    BAR_MASS * (3 * BAR_RADIUS**2 + BAR_LENGTH**2) / 12,
-    BAR_MASS * (3 * BAR_RADIUS**2 + BAR_LENGTH**2) / 12,
-)
-
-# The scale: ALOHA's (dual_bar_scale.xml's spring, 2000 N/m, 40 N s/m, 0.2 kg platform; its
-# pad narrow along the bar), its top SCALE_GAP below the bar's lowest point at home.
-SCALE_GAP = 0.05
-SCALE_PAD_HALF = (0.02, 0.05, 0.005)
-
-# Sensor (and grasp) frame of the left hand at home: x along +Y, y along +X, z down.
-R_LEFT = np.column_stack([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-R_HALF_TURN = np.diag([-1.0, -1.0, 1.0])
+# The bar, the scale (its pad SCALE_GAP below the bar's lowest point at home) and the hands'
+# frames at home (the left sensor frame: x along +Y, y along +X, z down) are ALOHA's. The
+# Panda carries 3 kg: the 0.40 kg bar is far inside it.
 
 HEADER = """\
 {what}
