@@ -506,7 +506,8 @@ class MonteCarloConfig:
 
 def _bound(v: Any, where: str, size: int | str | None, nonneg: bool = False) -> float | tuple[float, ...]:
     """A number, or a list of ``size`` numbers (one per entry of the quantity's last axis;
-    ``"n"``: one per joint, any length here, held to the scene's joint count when drawn)."""
+    ``"n"``: one per joint, any length here, held to the scene's joint count by
+    :func:`_check_joint_counts` once the scene is known)."""
     if not isinstance(v, list):
         return number(v, where, nonneg=nonneg)
     if size is None:
