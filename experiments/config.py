@@ -96,7 +96,8 @@ from objimp_jax.solvers import check_solver
 STRING_GAIN_KEYS = ("variant",)
 GAIN_KEYS = (
     "kp", "kv", "ideal_mass", "ideal_inertia", "q_weights", "int_kp", "int_ki", "int_limit",
-    "null_damping", "dls_lambda", "sigma_threshold", "fext_filter_tau", *STRING_GAIN_KEYS,
+    "null_damping", "dls_lambda", "sigma_threshold", "fext_filter_tau", "posture_kp", "posture_kv",
+    *STRING_GAIN_KEYS,
 )  # fmt: skip
 # Plant parameters that can be swept: the true object's mass and inertia, as a factor on
 # the scene's (the controller keeps its nominal model).

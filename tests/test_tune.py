@@ -325,6 +325,18 @@ def test_tuned_gains_toml_round_trips_into_make_gains(tmp_path, scene):
         np.testing.assert_allclose(np.asarray(getattr(back, f)), np.asarray(getattr(g, f)), rtol=1e-15)
 
 
+def test_every_gain_a_tune_writes_is_read_back(tmp_path, scene):
+    """``tuned_gains.toml`` with every field ``gains_kwargs`` writes (the posture gains
+    included) is a gains file ``--gains`` accepts, and rebuilds the same gains."""
+    g = params.make_gains(scene.nominal.grasps, posture_kp=7.5, posture_kv=3.25, fext_filter_tau=0.01,
+                          dls_lambda=0.04, dtype=jnp.float64)  # fmt: skip
+    path = tmp_path / "tuned_gains.toml"
+    path.write_text(tune.gains_toml(space.gains_kwargs(g), "fig4"))
+    back = params.make_gains(scene.nominal.grasps, dtype=jnp.float64, **exp_config.load_gains_file(path))
+    for f, v in space.gains_kwargs(g).items():
+        np.testing.assert_allclose(np.asarray(getattr(back, f)), np.asarray(v), rtol=1e-15, err_msg=f)
+
+
 def test_gains_file_errors(tmp_path):
     p = tmp_path / "g.toml"
     p.write_text("[gains]\nkpp = 3.0\n")
