@@ -211,11 +211,11 @@ def check_worlds(n: int, what: str) -> None:
 
 def world_bytes(n_windows: int, k: int, dtype: Any, state_bytes: int) -> int:
     """An estimate of one world's device memory in a batched rollout of ``k`` arms: its
-    records over ``n_windows`` arm ticks (30 + 21 k numbers each: object pose and command,
-    grasp positions and wrenches, joints, torques, estimates; the metrics read them, with
+    records over ``n_windows`` arm ticks (30 + 23 k numbers each: object pose and command,
+    grasp positions and wrenches, joints, torques, self-motion, estimates; the metrics read them, with
     temporaries of the same size, hence 3 times), and 4 times its plant state of
     ``state_bytes`` (the state and a step's temporaries)."""
-    return int(3 * n_windows * (30 + 21 * k) * np.dtype(dtype).itemsize + 4 * state_bytes)
+    return int(3 * n_windows * (30 + 23 * k) * np.dtype(dtype).itemsize + 4 * state_bytes)
 
 
 def chunk_size(requested: int | None, n_worlds: int, per_world_bytes: int) -> int:

@@ -25,6 +25,8 @@ from objimp_jax import metrics
 # objimp_jax.metrics sets the pass flags.
 def metric_bounds(b: metrics.Bounds = metrics.PAPER_BOUNDS) -> dict[str, tuple[float, str]]:
     """Each bounded metric's ``(bound, sense)`` under the bounds ``b`` (the paper's by default)."""
+    judged = (("self_motion_speed_max_rad_s", b.self_motion_speed), ("posture_err_max_rad", b.posture_err))
+    own = {name: (bound, "<") for name, bound in judged if bound is not None}
     return {
         "pos_err_max_m": (b.pos_err, "<"),
         "int_force_max_N": (b.int_force, "<"),
@@ -33,6 +35,7 @@ def metric_bounds(b: metrics.Bounds = metrics.PAPER_BOUNDS) -> dict[str, tuple[f
         "int_moment_max_Nm": (b.int_moment, "<"),
         "contact_force_err_max_N": (b.force_tol, "<"),
         "held_after_contact_s": (b.hold_after_contact, ">="),
+        **own,
     }
 
 

@@ -140,17 +140,24 @@ def jsonable(m: dict[str, Any]) -> dict[str, Any]:
 def bounds_text(kind: str, b: metrics.Bounds = metrics.PAPER_BOUNDS) -> dict[str, str]:
     """The bounds of an experiment of ``kind`` (``"free"`` or ``"contact"``), as metrics.json
     states them."""
+    own = {}
+    if b.self_motion_speed is not None:
+        own["self_motion_speed_max_rad_s"] = f"< {b.self_motion_speed} rad/s, every redundant arm"
+    if b.posture_err is not None:
+        own["posture_err_max_rad"] = f"< {b.posture_err} rad, every redundant arm"
     if kind == "free":
         return {
             "pos_err_max_m": f"< {b.pos_err} m on every axis",
             "int_force_max_N": f"< {b.int_force} N on every axis (error from the commanded internal force)",
             "int_moment_max_Nm": f"< {b.int_moment} N m on every axis (same)",
+            **own,
         }
     return {
         "contact_force_err_max_N": f"|F - {b.force_cmd}| < {b.force_tol} N from {b.settle_after_contact} s after "
         "first contact",
         "int_force_max_N": f"< {b.int_force} N on every axis over the whole run, the impact included",
         "held_after_contact_s": f">= {b.hold_after_contact} s",
+        **own,
     }
 
 
@@ -181,6 +188,7 @@ def write_outputs(result: dict[str, Any], out_dir: pathlib.Path) -> None:
         f_ext_hat_w=rec.f_ext_hat_w,
         scale=rec.scale,
         in_contact=rec.in_contact,
+        self_motion=rec.self_motion,
         scene=np.asarray(exp.scene),
         experiment=np.asarray(exp.name),
     )

@@ -137,7 +137,7 @@ def _label(v: Any) -> str:
 
 def headline(kind: str, cols: dict[str, np.ndarray], bounds: Any = None) -> list[tuple[str, np.ndarray, float | None]]:
     """The metrics worth a plot: (name, per-world value, bound) under ``bounds`` (a
-    :class:`objimp_jax.metrics.Bounds`, the paper's by default)."""
+    :class:`objimp_jax.metrics.Bounds`, the paper's by default; ``None``: not bounded)."""
     from objimp_jax import metrics
 
     b = metrics.PAPER_BOUNDS if bounds is None else bounds
@@ -145,14 +145,18 @@ def headline(kind: str, cols: dict[str, np.ndarray], bounds: Any = None) -> list
     def peak(prefix: str) -> np.ndarray:
         return np.max(np.stack([cols[f"{prefix}_{a}"] for a in tables.AXES]), axis=0)
 
+    # Redundant arms (their self-motion columns): the peak posture error beside the bar's.
+    own = [("peak posture error (rad)", cols["posture_err_max_rad"], b.posture_err)] if "posture_err_max_rad" in cols else []
     if kind == "free":
         return [
             ("peak position error (m)", peak("pos_err_max_m"), b.pos_err),
             ("peak internal force (N)", peak("int_force_max_N"), b.int_force),
+            *own,
         ]
     return [
         ("peak contact force error (N)", cols["contact_force_err_max_N"], b.force_tol),
         ("peak internal force (N)", peak("int_force_max_N"), b.int_force),
+        *own,
     ]
 
 

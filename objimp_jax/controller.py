@@ -107,6 +107,7 @@ class ControllerState:
     tau: Array
     near_singular: Array
     saturated: Array
+    self_motion: Array  # (k, 2): each arm's self-motion speed and posture error, last arm tick
 
 
 def law_model(ctrl: Controller) -> law.LawModel:
@@ -156,6 +157,7 @@ def init_controller_state(ctrl: Controller, task: Task) -> ControllerState:
         tau=jnp.zeros(ctrl.arms.tau_max.shape, dtype),  # (k, n): n joints per arm
         near_singular=jnp.zeros((), bool),
         saturated=jnp.zeros((), bool),
+        self_motion=jnp.zeros((k, 2), dtype),
     )
 
 
@@ -193,6 +195,7 @@ def arm_tick(ctrl: Controller, cs: ControllerState, s: Sensed) -> ControllerStat
         tau=out.tau,
         near_singular=cs.near_singular | jnp.any(out.near_singular),
         saturated=cs.saturated | jnp.any(out.saturated),
+        self_motion=out.self_motion,
     )
 
 

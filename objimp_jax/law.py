@@ -595,11 +595,13 @@ class ArmOutput:
     """One arm module cycle.
 
     Attributes:
-      tau: (6,) joint torques, N·m (clipped to the arm's limits).
-      qdd_d: (6,) the joint accelerations asked for.
+      tau: (n,) joint torques, N·m (clipped to the arm's limits).
+      qdd_d: (n,) the joint accelerations asked for.
       sigma_min: () smallest singular value of the wrist Jacobian.
       near_singular: () bool, ``sigma_min < sigma_threshold``.
       saturated: () bool, some torque hit its limit.
+      self_motion: (2,) the self-motion's speed (rad/s) and posture error (rad),
+        :func:`self_motion`; zero for a 6-joint arm (no self-motion).
     """
 
     tau: Array
@@ -607,6 +609,7 @@ class ArmOutput:
     sigma_min: Array
     near_singular: Array
     saturated: Array
+    self_motion: Array
 
 
 def dls_damping(sigma_min: Array, gains: Gains) -> Array:
@@ -623,24 +626,42 @@ def damped_pinv(J: Array, sigma_min: Array, gains: Gains) -> Array:
     return J.T @ jnp.linalg.inv(J @ J.T + lam2 * jnp.eye(J.shape[0], dtype=J.dtype))
 
 
+def consistent_inverse(J: Array, M: Array, lam2: Array) -> Array:
+    """(n, 6) Khatib's dynamically consistent inverse ``J̄ = M⁻¹ Jᵀ (J M⁻¹ Jᵀ + λ² I)⁻¹`` of
+    the (6, n) Jacobian ``J`` under the inertia ``M``, damped by ``λ²`` (``lam2``)."""
+    Minv_JT = jnp.linalg.solve(M, J.T)  # (n, 6)
+    return Minv_JT @ jnp.linalg.inv(J @ Minv_JT + lam2 * jnp.eye(J.shape[0], dtype=J.dtype))
+
+
 def null_space_torque(
     gains: Gains, arm: arm_model.ArmModel, J: Array, M: Array, q: Array, qd: Array, sigma_min: Array
 ) -> Array:
     """Eq. 16's redundancy term for an arm of n > 6 joints (scenes/README.md, "7-joint arms").
 
     ``τ_null = (I − Jᵀ J̄ᵀ) M (−k (q − q_rest) − d q̇)`` with Khatib's dynamically consistent
-    inverse ``J̄ = M⁻¹ Jᵀ Λ``, ``Λ = (J M⁻¹ Jᵀ + λ² I)⁻¹``: ``J M⁻¹ τ_null = 0`` (with λ = 0),
-    so the torque moves the arm only in its self-motion, never the wrist, and drives that
-    motion toward the model's rest posture ``arm.q_rest`` (``k = posture_kp``,
-    ``d = posture_kv``). λ² is :func:`dls_damping`'s, as in :func:`damped_pinv`, so near
-    a singularity the task-space inertia stays bounded.
+    inverse ``J̄`` (:func:`consistent_inverse`): ``J M⁻¹ τ_null = 0`` (with λ = 0), so the
+    torque moves the arm only in its self-motion, never the wrist, and drives that motion
+    toward the model's rest posture ``arm.q_rest`` (``k = posture_kp``, ``d = posture_kv``).
+    λ² is :func:`dls_damping`'s, as in :func:`damped_pinv`, so near a singularity the
+    task-space inertia stays bounded.
     """
-    lam2 = dls_damping(sigma_min, gains)
-    Minv_JT = jnp.linalg.solve(M, J.T)  # (n, 6)
-    Lam = jnp.linalg.inv(J @ Minv_JT + lam2 * jnp.eye(J.shape[0], dtype=J.dtype))
-    J_bar = Minv_JT @ Lam  # (n, 6)
+    J_bar = consistent_inverse(J, M, dls_damping(sigma_min, gains))
     z = M @ (-gains.posture_kp * (q - arm.q_rest) - gains.posture_kv * qd)
     return z - J.T @ (J_bar.T @ z)
+
+
+def self_motion(
+    gains: Gains, arm: arm_model.ArmModel, J: Array, M: Array, q: Array, qd: Array, sigma_min: Array
+) -> Array:
+    """(2,) a redundant arm's self-motion: ``‖(I − J̄ J) q̇‖`` (rad/s), the speed of the joint
+    motion that leaves the wrist still, and ``‖(I − J̄ J)(q − q_rest)‖`` (rad), the posture
+    error :func:`null_space_torque` drives to zero (``J̄`` and its damping as there). The
+    norm's derivative at zero (the plant at rest at its home posture) is taken as 0."""
+    J_bar = consistent_inverse(J, M, dls_damping(sigma_min, gains))
+    x = jnp.stack([qd, q - arm.q_rest], axis=1)  # (n, 2)
+    y = x - J_bar @ (J @ x)
+    sq = jnp.sum(y * y, axis=0)
+    return jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
 
 
 def arm_module(
@@ -673,8 +694,10 @@ def arm_module(
     s_min = arm_model.min_singular_value(J)
     qdd_d = damped_pinv(J, s_min, gains) @ (Vdot_wrist_d - jdot_qdot)
     tau = M @ qdd_d + h + J.T @ F_wrist_d + arm_model.friction(arm, qd, friction_eps)
+    moving = jnp.zeros(2, tau.dtype)
     if J.shape[1] > J.shape[0]:  # static: a redundant arm
         tau = tau + null_space_torque(gains, arm, J, M, q, qd, s_min)
+        moving = self_motion(gains, arm, J, M, q, qd, s_min)
     tau_c = jnp.clip(tau, -arm.tau_max, arm.tau_max)
     return ArmOutput(
         tau=tau_c,
@@ -682,4 +705,5 @@ def arm_module(
         sigma_min=s_min,
         near_singular=s_min < gains.sigma_threshold,
         saturated=jnp.any(jnp.abs(tau) > arm.tau_max),
+        self_motion=moving,
     )

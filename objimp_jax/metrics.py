@@ -24,6 +24,11 @@ counts, the part the law acts on (its null-space projection). The split is linea
 is the true internal part minus the commanded internal part, for every grasp type. Where
 nothing is commanded (``f_int_d = 0``, every experiment but ``tri-frictionless-push``) the
 commanded wrenches are zero and the metrics are those of the true wrenches, bit for bit.
+
+Self-motion. Arms of more than 6 joints can move without moving their wrists; the arm
+module records that motion at every tick (``Record.self_motion``:
+:func:`objimp_jax.law.self_motion`), and the metrics report its peak speed and posture
+error, judged where the bounds set them (``Bounds.self_motion_speed``, ``posture_err``).
 """
 
 from __future__ import annotations
@@ -52,6 +57,9 @@ class Bounds:
       settle_after_contact: s after the first contact before the force is judged.
       hold_after_contact: s the run must go on after the first contact.
       contact_threshold: N on the scale that counts as the first physical contact.
+      self_motion_speed: rad/s, peak self-motion speed of every redundant arm (n > 6 joints),
+        or ``None``: not judged (the paper's arms have no self-motion).
+      posture_err: rad, peak posture error of that self-motion, or ``None`` (the same).
     """
 
     pos_err: float = 1.0e-3
@@ -62,6 +70,13 @@ class Bounds:
     settle_after_contact: float = 1.0
     hold_after_contact: float = 2.0
     contact_threshold: float = 0.2
+    self_motion_speed: float | None = None
+    posture_err: float | None = None
+
+    @property
+    def judges_self_motion(self) -> bool:
+        """Whether these bounds hold a redundant arm's self-motion to a bound."""
+        return self.self_motion_speed is not None or self.posture_err is not None
 
 
 # Bounds of the paper (experiment 1, figure 4; experiment 2, figure 5).
@@ -234,17 +249,43 @@ def contact_metrics(rec: Record, grasps: GraspSet | None = None, bounds: Bounds 
     }
 
 
+def redundant(rec: Record) -> bool:
+    """(static) whether the recorded arms have more than 6 joints, hence a self-motion."""
+    return rec.q.shape[-1] > 6
+
+
+def self_motion_metrics(rec: Record, bounds: Bounds = PAPER_BOUNDS) -> dict[str, Array]:
+    """A redundant arm's self-motion over the whole run (:func:`objimp_jax.law.self_motion`,
+    recorded at every arm tick): the peak speed ``‖(I − J̄ J) q̇‖`` and the peak posture error
+    ``‖(I − J̄ J)(q − q_rest)‖`` over arms, and ``pass_self_motion`` where ``bounds`` judges
+    them (both below their bounds)."""
+    speed = jnp.max(rec.self_motion[..., 0])
+    posture = jnp.max(rec.self_motion[..., 1])
+    out = {"self_motion_speed_max_rad_s": speed, "posture_err_max_rad": posture}
+    if bounds.judges_self_motion:
+        ok = jnp.ones((), bool)
+        if bounds.self_motion_speed is not None:
+            ok &= speed < bounds.self_motion_speed
+        if bounds.posture_err is not None:
+            ok &= posture < bounds.posture_err
+        out["pass_self_motion"] = ok
+    return out
+
+
 def rollout_metrics(
     kind: str, out: Rollout, grasps: GraspSet | None = None, bounds: Bounds = PAPER_BOUNDS
 ) -> dict[str, Array]:
     """The metrics of one run (traced) of an experiment of ``kind`` (``"free"``: figure 4,
     else figure 5) against ``bounds`` (the paper's by default), with ``pass`` and the run's
     flags; ``grasps``: the scene's grasp set, read where it has non-rigid grasps (the
-    internal wrench of transmitted components)."""
+    internal wrench of transmitted components). Arms of more than 6 joints add
+    :func:`self_motion_metrics`."""
     if kind == "free":
         m = free_motion_metrics(out.records, grasps=grasps, bounds=bounds)
     else:
         m = contact_metrics(out.records, grasps, bounds)
+    if redundant(out.records):
+        m.update(self_motion_metrics(out.records, bounds))
     m["pass"] = overall_pass(m, out.diverged)
     m["diverged"] = out.diverged
     m["near_singular"] = out.near_singular

@@ -25,7 +25,9 @@ class Record:
     its grasp point, (k, 6). Only its internal (null-space) part is a command
     (:func:`objimp_jax.metrics.internal_series`); zero where no internal force is
     commanded. ``weld_gap`` is the largest opening of any grasp, m (a frictionless
-    contact's across its contact plane only).
+    contact's across its contact plane only). ``self_motion`` (k, 2) is each arm's
+    self-motion speed (rad/s) and posture error (rad) at its last arm tick
+    (:func:`objimp_jax.law.self_motion`; zero for 6-joint arms).
     """
 
     t: Array
@@ -43,6 +45,7 @@ class Record:
     f_ext_hat_w: Array
     weld_gap: Array
     in_contact: Array
+    self_motion: Array
 
 
 def _site_pose(site_xpos: Array, site_xmat: Array, i: int) -> tuple[Array, Array]:
@@ -112,6 +115,7 @@ def record(
         f_ext_hat_w=f_ext_world(s, cs.obj_out),
         weld_gap=jnp.max(jnp.stack(gaps)),
         in_contact=jnp.asarray(task.in_contact(cs.task_state)),
+        self_motion=cs.self_motion,
     )
 
 

@@ -96,6 +96,7 @@ def _record(p_o, R_wo, p_w, F_true, F_cmd):
         t=z(), obj_pos=one(p_o), obj_quat=one(quat), obj_pos_cmd=one(p_o), obj_quat_cmd=one(quat),
         grasp_pos_w=one(p_w), grasp_wrench_w=one(F_true), grasp_wrench_cmd_w=one(F_cmd), env_wrench_w=z(6),
         scale=z(), q=z(k, 6), tau=z(k, 6), f_ext_hat_w=z(6), weld_gap=z(), in_contact=jnp.zeros(1, bool),
+        self_motion=z(k, 2),
     )  # fmt: skip
 
 
@@ -187,6 +188,7 @@ def _series_record(t, scale=None, force=None, squeeze=None, obj_pos=None, obj_po
         grasp_wrench_w=jnp.asarray(F), grasp_wrench_cmd_w=jnp.asarray(z(2, 6)), env_wrench_w=jnp.asarray(env),
         scale=jnp.asarray(np.zeros(n) if scale is None else scale), q=jnp.asarray(z(2, 6)), tau=jnp.asarray(z(2, 6)),
         f_ext_hat_w=jnp.asarray(z(6)), weld_gap=jnp.asarray(np.zeros(n)), in_contact=jnp.asarray(np.zeros(n, bool)),
+        self_motion=jnp.asarray(np.zeros((n, 2, 2))),
     )  # fmt: skip
 
 
@@ -292,6 +294,7 @@ def _contact_record(t, squeeze_y, press):
         t=jnp.asarray(t), obj_pos=p_o, obj_quat=quat, obj_pos_cmd=p_o, obj_quat_cmd=quat, grasp_pos_w=p_w,
         grasp_wrench_w=jnp.asarray(F), grasp_wrench_cmd_w=z(2, 6), env_wrench_w=jnp.asarray(env),
         scale=jnp.asarray(press), q=z(2, 6), tau=z(2, 6), f_ext_hat_w=z(6), weld_gap=z(), in_contact=z() > 0,
+        self_motion=z(2, 2),
     )  # fmt: skip
 
 
@@ -355,3 +358,71 @@ def test_an_experiments_bounds_set_its_pass_flags():
     np.testing.assert_allclose(float(own["contact_force_err_max_N"]), 0.1, atol=1e-12)
     tight = metrics.free_motion_metrics(rec, bounds=dataclasses.replace(metrics.PAPER_BOUNDS, int_force=0.4))
     assert not bool(tight["pass_int_force"]) and bool(metrics.free_motion_metrics(rec)["pass_int_force"])
+
+
+def _redundant_rollout(speed, posture, n_joints=7):
+    """A still, unloaded two-hand record (T = len(speed)) whose arms have ``n_joints`` joints
+    and whose first arm's recorded self-motion is ``speed`` (T,) rad/s and ``posture`` (T,)
+    rad (the second arm's half of them), as a :class:`~objimp_jax.records.Rollout`."""
+    p_w = np.array([[0.0, -0.5, 0.0], [0.0, 0.5, 0.0]])
+    T = len(speed)
+    rec = _record(np.zeros(3), np.eye(3), p_w, np.zeros((2, 6)), np.zeros((2, 6)))
+    rec = jax.tree_util.tree_map(lambda x: jnp.repeat(x, T, axis=0), rec)
+    own = np.stack([speed, posture], axis=-1)  # (T, 2)
+    rec = rec.replace(
+        t=jnp.asarray(np.arange(T) * H), q=jnp.zeros((T, 2, n_joints)), tau=jnp.zeros((T, 2, n_joints)),
+        self_motion=jnp.asarray(np.stack([own, 0.5 * own], axis=1)),
+    )  # fmt: skip
+    no = jnp.asarray(False)
+    return records.Rollout(records=rec, diverged=no, near_singular=no, saturated=no)
+
+
+def test_the_self_motion_metrics_and_their_bound():
+    """Arms of 7 joints add the peak self-motion speed and posture error over time and arms;
+    where the bounds judge them (the Panda experiments' 0.1 rad/s and 0.1 rad) a peak over
+    either bound fails ``pass_self_motion`` and ``pass`` while every other bound holds; the
+    paper's bounds report them and judge nothing; 6-joint arms have no such metrics."""
+    import dataclasses as dc
+
+    t = np.arange(50) * H
+    speed, posture = 0.05 * np.sin(np.pi * t / t[-1]), 0.02 * t
+    panda = dc.replace(metrics.PAPER_BOUNDS, self_motion_speed=0.1, posture_err=0.1)
+    ok = metrics.rollout_metrics("free", _redundant_rollout(speed, posture), bounds=panda)
+    np.testing.assert_allclose(float(ok["self_motion_speed_max_rad_s"]), speed.max(), rtol=1e-12)
+    np.testing.assert_allclose(float(ok["posture_err_max_rad"]), posture.max(), rtol=1e-12)
+    assert bool(ok["pass_self_motion"]) and bool(ok["pass"])
+    for s, p in ((speed * 3.0, posture), (speed, posture * 12.0)):  # 0.15 rad/s; 0.118 rad
+        for kind in ("free", "contact"):
+            bad = metrics.rollout_metrics(kind, _redundant_rollout(s, p), bounds=panda)
+            assert not bool(bad["pass_self_motion"]) and not bool(bad["pass"]), kind
+    free = metrics.rollout_metrics("free", _redundant_rollout(speed * 3.0, posture))
+    assert "pass_self_motion" not in free and bool(free["pass"]) and "posture_err_max_rad" in free
+    six = metrics.rollout_metrics("free", _redundant_rollout(speed, posture, n_joints=6), bounds=panda)
+    assert not any("self_motion" in k or "posture" in k for k in six)
+
+
+def test_the_tuning_objective_holds_the_self_motion_to_its_bound():
+    """The margin objective gains a ``self_motion`` bound where the bounds judge it: its
+    terms are the recorded speed and posture error over their bounds (every tick, every
+    arm), its shortfall is small (softplus tails) for a self-motion well inside them and about its excess
+    beyond ``1 − μ`` outside; the component count follows (``n_components``)."""
+    import dataclasses as dc
+
+    from objimp_jax.tuning import objective
+
+    t = np.arange(50) * H
+    speed, posture = 0.05 * np.sin(np.pi * t / t[-1]), 0.02 * t
+    panda = dc.replace(metrics.PAPER_BOUNDS, self_motion_speed=0.1, posture_err=0.1)
+    assert objective.bound_names("free", panda) == ("pos_err", "int_force", "int_moment", "self_motion")
+    assert objective.bound_names("contact") == ("contact_force", "int_force")
+    out = _redundant_rollout(speed, posture)
+    terms = objective.bound_terms("free", out.records, panda)["self_motion"]
+    sm = np.asarray(out.records.self_motion)
+    np.testing.assert_allclose(np.asarray(terms), np.concatenate([sm[..., 0].ravel() / 0.1, sm[..., 1].ravel() / 0.1]))
+    spec = objective.ObjectiveSpec(kind="free", form="margin", bounds=panda)
+    inside, _ = objective.world_components(spec, out)
+    outside, parts = objective.world_components(spec, _redundant_rollout(speed, posture * 40.0))  # 0.39 rad
+    assert inside.shape == outside.shape == (objective.n_components(spec),)
+    assert float(inside[3]) < 0.01
+    assert float(outside[3]) == pytest.approx(float(parts["bound_peaks"][3]) - 0.7, abs=0.01)
+    assert float(parts["bound_peaks"][3]) == pytest.approx(0.392 / 0.1, rel=0.01)

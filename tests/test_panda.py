@@ -65,7 +65,9 @@ def _tick(gains, arm, q, qd, R_d, p_d):
     out = law.arm_module(gains, arm, q, qd, Vdot_d, jnp.zeros(6, q.dtype))
     s_min = jnp.linalg.svd(J, compute_uv=False)[-1]
     tau_null = law.null_space_torque(gains, arm, J, M, q, qd, s_min)
-    return dict(tau=out.tau, tau_null=tau_null, J=J, jd=jd, M=M, h=h, R=R, p=p, Vdot_d=Vdot_d)
+    return dict(
+        tau=out.tau, tau_null=tau_null, J=J, jd=jd, M=M, h=h, R=R, p=p, Vdot_d=Vdot_d, self_motion=out.self_motion
+    )
 
 
 def _random_states(m, n, seed):
@@ -150,11 +152,41 @@ def test_the_null_space_torque_moves_no_wrist(panda):
     assert checked >= N_CONFIGS - 2 and worst_null < 1e-9 and worst_acc < 1e-8, (checked, worst_null, worst_acc)
 
 
+def test_the_self_motion_reading_is_the_inertia_weighted_null_space_coordinate(panda):
+    """``law.self_motion`` against a second formulation: with ``n`` the unit vector spanning
+    J's null space (an SVD), the self-motion part of ``x`` along ``J̄`` is ``c n`` with
+    ``c = nᵀ M x / nᵀ M n`` (what is left, ``x − c n``, is ``M⁻¹ Jᵀ`` of something: ``M``-
+    orthogonal to ``n``); its norm is ``|c|``. For ``x = q̇`` and ``x = q − q_rest`` at random
+    states away from singularities (measured to 1e-12); a pure self-motion reads its own
+    length, a pure wrist motion reads 0."""
+    m, arm = panda
+    qs, qds = _random_states(m, N_CONFIGS, 34)
+    rest = np.asarray(arm.q_rest)
+    worst, checked = 0.0, 0
+    for q, qd in zip(qs, qds, strict=True):
+        out = jax.tree_util.tree_map(np.asarray, _tick(GAINS, arm, jnp.asarray(q), jnp.asarray(qd), jnp.eye(3),
+                                                        jnp.zeros(3)))  # fmt: skip
+        J, M = out["J"], out["M"]
+        if np.linalg.svd(J, compute_uv=False)[-1] < float(GAINS.sigma_threshold):
+            continue
+        checked += 1
+        n = np.linalg.svd(J)[2][-1]
+        want = [abs(n @ M @ x) / (n @ M @ n) for x in (qd, q - rest)]
+        worst = max(worst, np.abs(out["self_motion"] - want).max() / max(want))
+        # a pure self-motion and a pure wrist motion (M⁻¹Jᵀ of a wrench) from the same state
+        Minv_JT = np.linalg.solve(M, J.T)
+        for x, length in ((0.7 * n, 0.7), (Minv_JT @ np.arange(1.0, 7.0), 0.0)):
+            got = np.asarray(_tick(GAINS, arm, jnp.asarray(q), jnp.asarray(x), jnp.eye(3), jnp.zeros(3))["self_motion"])
+            assert abs(got[0] - length) < 1e-9, (got, length)
+    assert checked >= N_CONFIGS - 2 and worst < 1e-9, (checked, worst)
+
+
 def _hold(m, arm, gains, q0, push=None, seconds=1.5, period=10):
     """The arm alone on the C engine, from rest at ``q0``, its wrist held at its start pose:
     torques from :func:`_tick` every ``period`` physics steps, and a constant joint torque
-    ``push`` (n,) the controller does not know. Returns the joint positions and the wrist's
-    position error at each tick."""
+    ``push`` (n,) the controller does not know. Returns the joint positions, the wrist's
+    position error and the arm module's self-motion reading (speed, posture error) at
+    each tick."""
     d = mujoco.MjData(m)
     d.qpos[:] = q0
     if push is not None:
@@ -162,15 +194,16 @@ def _hold(m, arm, gains, q0, push=None, seconds=1.5, period=10):
     mujoco.mj_forward(m, d)
     site = m.site("ft_mount").id
     R_d, p_d = jnp.asarray(d.site_xmat[site].reshape(3, 3).copy()), jnp.asarray(d.site_xpos[site].copy())
-    qs, errs = [], []
+    qs, errs, moving = [], [], []
     for _ in range(round(seconds / (period * m.opt.timestep))):
         out = _tick(gains, arm, jnp.asarray(d.qpos), jnp.asarray(d.qvel), R_d, p_d)
         d.ctrl[:] = np.asarray(out["tau"])
+        moving.append(np.asarray(out["self_motion"]))
         for _ in range(period):
             mujoco.mj_step(m, d)
         qs.append(d.qpos.copy())
         errs.append(np.linalg.norm(d.site_xpos[site] - np.asarray(p_d)))
-    return np.array(qs), np.array(errs)
+    return np.array(qs), np.array(errs), np.array(moving)
 
 
 @pytest.fixture(scope="module")
@@ -186,15 +219,19 @@ def test_the_posture_term_returns_the_self_motion_without_moving_the_wrist(panda
     """Started 0.3 rad along the self-motion from the rest posture, the wrist held where it
     starts: with the posture term the self-motion returns to rest (measured: 0.0015 rad
     left after 1.5 s) while the wrist moves by under 2 µm (measured 0.47 µm); without it
-    nothing brings it back."""
+    nothing brings it back. The arm module's posture-error reading follows: 0.3 rad at the
+    start (a pure self-motion), then what is left (measured 0.0015 rad), or 0.3 rad still."""
     m, arm = panda
     rest, null = null_at_rest
-    coord = {}
+    coord, reading = {}, {}
     for name, gains in (("posture", GAINS), ("none", NO_POSTURE)):
-        qs, errs = _hold(m, arm, gains, rest + 0.3 * null)
+        qs, errs, moving = _hold(m, arm, gains, rest + 0.3 * null)
         coord[name] = float(null @ (qs[-1] - rest))
+        reading[name] = moving[:, 1]
         assert errs.max() < 2e-6, (name, errs.max())
     assert abs(coord["posture"]) < 0.006 and abs(coord["none"] - 0.3) < 1e-6, coord
+    assert abs(reading["posture"][0] - 0.3) < 1e-9 and abs(reading["none"][0] - 0.3) < 1e-9, reading
+    assert abs(reading["posture"][-1] - abs(coord["posture"])) < 1e-4 and abs(reading["none"][-1] - 0.3) < 1e-5
 
 
 def test_the_posture_term_stops_the_self_motion_drifting_under_a_push(panda, null_at_rest):
@@ -206,10 +243,10 @@ def test_the_posture_term_stops_the_self_motion_drifting_under_a_push(panda, nul
     rest, null = null_at_rest
     push = np.array([0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0])
     runs = {name: _hold(m, arm, gains, rest, push) for name, gains in (("posture", GAINS), ("none", NO_POSTURE))}
-    coord = {name: (qs - rest) @ null for name, (qs, _) in runs.items()}
+    coord = {name: (qs - rest) @ null for name, (qs, _, _) in runs.items()}
     assert abs(coord["none"][-1]) > 1.5
     assert abs(coord["posture"][-1]) < 0.15 and abs(coord["posture"][-1] - coord["posture"][-300]) < 5e-3
-    assert max(errs.max() for _, errs in runs.values()) < 1e-3
+    assert max(errs.max() for _, errs, _ in runs.values()) < 1e-3
 
 
 # ------------------------------------------------------------------ the scene of two Pandas

@@ -9,7 +9,10 @@ Per world, every bounded quantity is normalised by its bound and stacked over ti
 * contact (figure 5): ``contact_force`` ``| |F_z| − 10 N | / 0.5 N`` from 1 s after the first
   contact on (the window's start is held constant for the gradient), and ``int_force``
   ``/ 1 N`` over the whole run, the impact on the scale included (as
-  :func:`objimp_jax.metrics.contact_metrics` reads it).
+  :func:`objimp_jax.metrics.contact_metrics` reads it);
+* either kind, where the bounds judge a redundant arm's self-motion
+  (``Bounds.self_motion_speed``, ``posture_err``): ``self_motion``, the recorded speed and
+  posture error (``Record.self_motion``, every arm) over their bounds.
 
 (The paper's bounds; an experiment with bounds of its own, ``ObjectiveSpec.bounds``, is
 normalised by those.)
@@ -63,8 +66,14 @@ PENALTY = 1.0e3  # the objective of a diverged world (normalised units: 1000 × 
 _EPS = 1.0e-6
 ROBUST = ("mean", "cvar")
 FORMS = ("peak", "margin")
-# The bounds of each kind of experiment, in the order of bound_terms.
+# The bounds of each kind of experiment, in the order of bound_terms (then ``self_motion``
+# where the bounds judge it: bound_names).
 BOUNDS = {"free": ("pos_err", "int_force", "int_moment"), "contact": ("contact_force", "int_force")}
+
+
+def bound_names(kind: str, bounds: metrics.Bounds = metrics.PAPER_BOUNDS) -> tuple[str, ...]:
+    """The bounds :func:`bound_terms` returns for an experiment of ``kind`` under ``bounds``, in order."""
+    return BOUNDS[kind] + (("self_motion",) if bounds.judges_self_motion else ())
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,14 +129,15 @@ def margin_shortfall(peaks: Array, target_margin: float, softness: float) -> Arr
 
 def bound_terms(kind: str, rec: Record, bounds: metrics.Bounds = metrics.PAPER_BOUNDS) -> dict[str, Array]:
     """Every bounded quantity of one world over its bound (``bounds``), flattened (≥ 0), one
-    entry per bound of :data:`BOUNDS` ``[kind]`` (module docstring)."""
+    entry per bound of :func:`bound_names` (module docstring)."""
     b = bounds
     f_int = metrics.internal_series(rec)
     force = (_smooth_abs(f_int[..., :3]) / b.int_force).reshape(-1)
+    own = {"self_motion": _self_motion_terms(rec, b)} if b.judges_self_motion else {}
     if kind == "free":
         pos = _smooth_abs(rec.obj_pos - rec.obj_pos_cmd) / b.pos_err
         moment = _smooth_abs(f_int[..., 3:]) / b.int_moment
-        return {"pos_err": pos.reshape(-1), "int_force": force, "int_moment": moment.reshape(-1)}
+        return {"pos_err": pos.reshape(-1), "int_force": force, "int_moment": moment.reshape(-1), **own}
     touching = rec.scale > b.contact_threshold
     t_first = jax.lax.stop_gradient(jnp.min(jnp.where(touching, rec.t, jnp.inf)))
     window = rec.t >= t_first + b.settle_after_contact
@@ -136,7 +146,18 @@ def bound_terms(kind: str, rec: Record, bounds: metrics.Bounds = metrics.PAPER_B
     # No contact at all: the force error is the whole command, a large but finite value.
     none = ~jnp.isfinite(t_first)
     f_err = jnp.where(none, b.force_cmd / b.force_tol, f_err)
-    return {"contact_force": f_err, "int_force": force}
+    return {"contact_force": f_err, "int_force": force, **own}
+
+
+def _self_motion_terms(rec: Record, b: metrics.Bounds) -> Array:
+    """The recorded self-motion speed and posture error (T, k) over their bounds, those
+    ``b`` sets, flattened (already ≥ 0: norms)."""
+    parts = [
+        rec.self_motion[..., i].reshape(-1) / bound
+        for i, bound in enumerate((b.self_motion_speed, b.posture_err))
+        if bound is not None
+    ]
+    return jnp.concatenate(parts)
 
 
 def world_components(spec: ObjectiveSpec, out: Rollout) -> tuple[Array, dict[str, Array]]:
@@ -144,7 +165,7 @@ def world_components(spec: ObjectiveSpec, out: Rollout) -> tuple[Array, dict[str
 
     Returns:
       ``c`` (K,) with ``J = Σ c``: for the margin form each bound's shortfall (in the order
-      of :data:`BOUNDS`), for the peak form the soft maximum, then the effort term (K = B + 1
+      of :func:`bound_names`), for the peak form the soft maximum, then the effort term (K = B + 1
       or 2); a diverged or non-finite world is ``(PENALTY, 0, …)``. The least-squares tuner
       takes ``√c`` as its residuals (:mod:`objimp_jax.tuning.lstsq`). ``parts``: ``peak``
       (the true normalised peak, ``max`` of all terms), ``soft_peak`` (their soft maximum),
@@ -168,7 +189,7 @@ def world_components(spec: ObjectiveSpec, out: Rollout) -> tuple[Array, dict[str
 
 def n_components(spec: ObjectiveSpec) -> int:
     """K, the number of components :func:`world_components` returns for ``spec``."""
-    return (len(BOUNDS[spec.kind]) if spec.form == "margin" else 1) + 1
+    return (len(bound_names(spec.kind, spec.bounds)) if spec.form == "margin" else 1) + 1
 
 
 def total(c: Array) -> Array:
