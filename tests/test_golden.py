@@ -16,7 +16,7 @@ pytestmark = pytest.mark.slow
 DOC = json.loads(golden.GOLDEN.read_text())
 # Experiments where rounding may decide a value: the press on the scale (tests/README.md,
 # "Golden values").
-UNSTABLE_ALLOWED = {"fig5", "fig5-slide", "aloha-press"}
+UNSTABLE_ALLOWED = {"fig5", "fig5-slide", "aloha-press", "panda-press"}
 
 
 def test_every_shipped_experiment_has_a_golden_case():
