@@ -10,7 +10,7 @@ import numpy as np
 from jax import Array
 
 from objimp_jax import xla_options
-from objimp_jax.controller import PRIME_PASSES, Controller, Timing, arm_tick, object_tick, prime
+from objimp_jax.controller import PRIME_PASSES, Controller, Timing, arm_tick, init_controller_state, object_tick
 from objimp_jax.plant import Scene, SensorNoise, actuator_order, add_noise, home_data, sense
 from objimp_jax.records import Rollout, diverged, record
 from objimp_jax.tasks import Task
@@ -23,9 +23,11 @@ _c_record = jax.jit(record, static_argnums=0)
 
 
 _c_noise = jax.jit(add_noise)
-# The controller's steps, (object_tick, arm_tick, prime): with XLA's options for DH arm
-# models, and with those an MJCF arm model needs (xla_options.jit).
-_STEP_FNS = (object_tick, arm_tick, prime)
+_c_init = jax.jit(init_controller_state)
+# The controller's steps, (object_tick, arm_tick): with XLA's options for DH arm models, and
+# with those an MJCF arm model needs (xla_options.jit). The priming passes
+# (controller.prime) run through the same two programs: no third one to compile.
+_STEP_FNS = (object_tick, arm_tick)
 _C_STEPS = {False: tuple(jax.jit(f) for f in _STEP_FNS), True: tuple(xla_options.jit(f) for f in _STEP_FNS)}
 
 
@@ -50,15 +52,18 @@ def run_c(
     m = scene.model
     d = home_data(scene)
     act = actuator_order(scene)
-    _c_object_tick, _c_arm_tick, _c_prime = _C_STEPS[xla_options.holds_mjcf_arm(ctrl)]
+    _c_object_tick, _c_arm_tick = _C_STEPS[xla_options.holds_mjcf_arm(ctrl)]
 
     def sense_j(qp, qv, sd, step=0):
         s = _c_sense(scene, qp, qv, sd)
         return (s, s) if noise is None else (s, _c_noise(s, noise, jax.random.fold_in(key, step)))
 
     dtype = ctrl.g_world.dtype
-    for _ in range(PRIME_PASSES):
-        cs = _c_prime(ctrl, task, sense_j(*(jnp.asarray(x, dtype) for x in (d.qpos, d.qvel, d.sensordata)))[1])
+    cs0, t0 = _c_init(ctrl, task), jnp.zeros((), dtype)
+    for _ in range(PRIME_PASSES):  # controller.prime, tick by tick
+        s0 = sense_j(*(jnp.asarray(x, dtype) for x in (d.qpos, d.qvel, d.sensordata)))[1]
+        held = _c_arm_tick(ctrl, _c_object_tick(ctrl, task, cs0, s0, t0), s0)
+        cs = cs0.replace(obj_out=held.obj_out, tau=held.tau)
         d.ctrl[act] = np.asarray(cs.tau).reshape(-1)
         mujoco.mj_forward(m, d)
     recs, bad = [], False
