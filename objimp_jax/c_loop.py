@@ -59,7 +59,10 @@ def run_c(
         return (s, s) if noise is None else (s, _c_noise(s, noise, jax.random.fold_in(key, step)))
 
     dtype = ctrl.g_world.dtype
-    cs0, t0 = _c_init(ctrl, task), jnp.zeros((), dtype)
+    # Every tick's input committed to the default device from the start, as the ticks'
+    # outputs are: a program of MJCF arm models called on both compiles twice.
+    dev = jax.devices()[0]
+    ctrl, task, cs0, t0 = jax.device_put((ctrl, task, _c_init(ctrl, task), jnp.zeros((), dtype)), dev)
     for _ in range(PRIME_PASSES):  # controller.prime, tick by tick
         s0 = sense_j(*(jnp.asarray(x, dtype) for x in (d.qpos, d.qvel, d.sensordata)))[1]
         held = _c_arm_tick(ctrl, _c_object_tick(ctrl, task, cs0, s0, t0), s0)
@@ -68,7 +71,7 @@ def run_c(
         mujoco.mj_forward(m, d)
     recs, bad = [], False
     for step in range(n_windows * timing.arm_every):
-        t = jnp.asarray(step * scene.dt, dtype)
+        t = jax.device_put(np.asarray(step * scene.dt, dtype), dev)
         obj_tick, arm_tick_now = step % timing.object_every == 0, step % timing.arm_every == 0
         if obj_tick or arm_tick_now:
             s_true, s = sense_j(*(jnp.asarray(x, dtype) for x in (d.qpos, d.qvel, d.sensordata)), step)

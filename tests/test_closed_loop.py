@@ -156,6 +156,30 @@ def test_run_c_compiles_once_per_layout():
         np.testing.assert_array_equal(np.asarray(r.records.obj_pos), np.asarray(first.records.obj_pos))
 
 
+def test_the_c_loops_ticks_see_one_argument_signature_priming_included(monkeypatch):
+    """Every call of each of the C loop's ticks, the priming passes' too, gets its arrays
+    committed to a device or not alike: a jitted tick called on both compiles twice (for an
+    MJCF arm model, whose MJX model is committed, 5 s each on a 2-core CPU). The controller
+    is committed here as an MJCF arm model's is."""
+    seen = {}
+
+    def spying(name, f):
+        def call(*args):
+            leaves = jax.tree_util.tree_leaves(args)
+            seen.setdefault(name, set()).add(tuple(x.committed for x in leaves if isinstance(x, jax.Array)))
+            return f(*args)
+
+        return call
+
+    monkeypatch.setitem(c_loop._C_STEPS, False, tuple(spying(i, f) for i, f in enumerate(c_loop._C_STEPS[False])))
+    exp = shared.experiment("fig4")
+    timing = paper.timing_for(exp)
+    scene = plant.load_scene(exp.scene, coulomb_scale=0.0)
+    ctrl = controller.nominal_controller(scene, paper.make_gains(exp, scene, dtype=jnp.float64), timing, jnp.float64)
+    c_loop.run_c(scene, jax.device_put(ctrl, jax.devices()[0]), paper.build_task(exp, scene, jnp.float64), timing, 3)
+    assert set(seen) == {0, 1} and all(len(patterns) == 1 for patterns in seen.values()), seen
+
+
 # float32 against float64 on the production path (the README's batch, tests/shared.py), per
 # metric and per axis (x, y, z; rot_err is one number): the largest difference measured over
 # both worlds and two compile settings of XLA (the tests' and XLA's defaults, MuJoCo 4.1.0;
