@@ -134,12 +134,17 @@ def test_the_null_space_torque_moves_no_wrist(panda):
     checked = 0
     for q, qd in zip(qs, 0.1 * qds, strict=True):
         q, qd = jnp.asarray(q), jnp.asarray(qd)
-        here = _tick(GAINS, arm, q, qd, jnp.eye(3), jnp.zeros(3))  # the wrist's pose: the PD's target
+        # The wrist's pose: the PD's target (as host arrays: a tick's outputs are committed to
+        # the device, its other inputs are not, and a mix would compile the tick again).
+        here = _tick(GAINS, arm, q, qd, jnp.eye(3), jnp.zeros(3))
         if np.linalg.svd(np.asarray(here["J"]), compute_uv=False)[-1] < float(GAINS.sigma_threshold):
             continue  # the damped inverse's ramp is on: J M⁻¹ τ_null is then small, not 0
         checked += 1
         on, off = (
-            jax.tree_util.tree_map(np.asarray, _tick(g, arm, q, qd, here["R"], here["p"])) for g in (GAINS, NO_POSTURE)
+            jax.tree_util.tree_map(
+                np.asarray, _tick(g, arm, q, qd, jnp.asarray(np.asarray(here["R"])), jnp.asarray(np.asarray(here["p"])))
+            )
+            for g in (GAINS, NO_POSTURE)
         )
         J, M, h, jd = on["J"], on["M"], on["h"], on["jd"]
         assert np.all(np.abs(on["tau"]) < TAU_MAX) and np.all(np.abs(off["tau"]) < TAU_MAX)  # the law's, unclipped

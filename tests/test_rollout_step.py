@@ -25,7 +25,9 @@ def held_bar():
     # In the dtypes a step gives (some index fields widen), as the closed loop carries it:
     # the step below and the tests' steps are then one compiled program.
     like = jax.eval_shape(mjx.forward, mx, d0)
-    d0 = jax.tree_util.tree_map(lambda x, t: jnp.asarray(x, t.dtype), d0, like)
+    # Committed to the device, as the step's output is: the fixture's step and the tests'
+    # on its output are then one compiled program, not two.
+    d0 = jax.device_put(jax.tree_util.tree_map(lambda x, t: jnp.asarray(x, t.dtype), d0, like), jax.devices()[0])
     return scene, mx, jax.jit(mjx.step)(mx, d0)
 
 
