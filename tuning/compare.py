@@ -46,8 +46,8 @@ import numpy as np
 
 from objimp_jax import outputs, progress, runtime
 from objimp_jax.errors import ObjimpError
-from objimp_jax.experiments import batched, tables
 from objimp_jax.experiments import config as exp_config
+from objimp_jax.experiments import tables
 from objimp_jax.tuning import search
 from objimp_jax.tuning.config import TuneConfig, load_tune
 
@@ -233,7 +233,7 @@ def run_compare(cfgs: list[TuneConfig], names: list[str], out: str | pathlib.Pat
                     continue
                 su = tune.setup(cfg, dtype) if su is None else su
                 train = su.batch(range(cfg.n_train), mc_s, tune.draw_worlds(mc_s, su.scene, cfg.n_train))
-                chunk = batched.chunk_size(cfg.mc.common.chunk, cfg.n_train, su.problem.runner.world_bytes)
+                chunk = tune.chunk_of(cfg, su)  # the tune's evaluation shape: its compiled program
                 if f"{fp}:cost" not in done:
                     c = _tangent_cost(su.problem, su.theta0, train, cfg.n_train, chunk)
                     done[f"{fp}:cost"] = {"cost": c}
