@@ -253,13 +253,16 @@ def held_home(scene: Scene, qpos: Array, p: PlantPerturbation) -> Array:
         dR = se3.so3_exp(R_obj @ p.grasp_rot[i].astype(dtype))
         p_d = c + R_obj @ p.grasp_pos[i].astype(dtype) + dR @ (p0 - c)
         R_d = dR @ R0
-        q = q0
-        for _ in range(NEWTON_STEPS):
+
+        def newton(_, q, params=params, p_d=p_d, R_d=R_d):
             R, pos = params.fk(q)
             e = jnp.concatenate([R.T @ (p_d - pos), se3.so3_log(R.T @ R_d)])
             J = params.body_jacobian(q)
             # A redundant arm (n > 6): the minimum-norm step, which keeps it near its home.
-            q = q + (jnp.linalg.solve(J, e) if J.shape[1] == 6 else J.T @ jnp.linalg.solve(J @ J.T, e))
+            return q + (jnp.linalg.solve(J, e) if J.shape[1] == 6 else J.T @ jnp.linalg.solve(J @ J.T, e))
+
+        # A loop, not NEWTON_STEPS copies: the arm's kinematics is traced (and compiled) once.
+        q = jax.lax.fori_loop(0, NEWTON_STEPS, newton, q0)
         moved = jnp.any(p.grasp_pos[i] != 0) | jnp.any(p.grasp_rot[i] != 0)
         qpos = qpos.at[h.qpos_adr[i]].set(jnp.where(moved, q, qpos[h.qpos_adr[i]]))
     return qpos
