@@ -103,13 +103,16 @@ def _run_on_4_cpu_devices(script: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=900)
 
 
-def test_sharded_worlds_match_unsharded():
-    r = _run_on_4_cpu_devices(SCRIPT)
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert "SHARDING OK" in r.stdout
+@pytest.fixture(scope="module")
+def four_devices() -> subprocess.CompletedProcess:
+    """Both scripts in one process on 4 CPU devices (one interpreter and JAX start)."""
+    return _run_on_4_cpu_devices(SCRIPT + ROLLOUT_SCRIPT)
 
 
-def test_a_sharded_closed_loop_world_is_the_same_on_every_device():
-    r = _run_on_4_cpu_devices(ROLLOUT_SCRIPT)
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert "ROLLOUT SHARDING OK" in r.stdout
+def test_sharded_worlds_match_unsharded(four_devices):
+    assert "SHARDING OK" in four_devices.stdout.splitlines(), four_devices.stderr[-3000:]
+
+
+def test_a_sharded_closed_loop_world_is_the_same_on_every_device(four_devices):
+    assert four_devices.returncode == 0, four_devices.stderr[-3000:]
+    assert "ROLLOUT SHARDING OK" in four_devices.stdout
