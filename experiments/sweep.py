@@ -146,7 +146,9 @@ def headline(kind: str, cols: dict[str, np.ndarray], bounds: Any = None) -> list
         return np.max(np.stack([cols[f"{prefix}_{a}"] for a in tables.AXES]), axis=0)
 
     # Redundant arms (their self-motion columns): the peak posture error beside the bar's.
-    own = [("peak posture error (rad)", cols["posture_err_max_rad"], b.posture_err)] if "posture_err_max_rad" in cols else []
+    own = []
+    if "posture_err_max_rad" in cols:
+        own = [("peak posture error (rad)", cols["posture_err_max_rad"], b.posture_err)]
     if kind == "free":
         return [
             ("peak position error (m)", peak("pos_err_max_m"), b.pos_err),
