@@ -261,8 +261,9 @@ def held_home(scene: Scene, qpos: Array, p: PlantPerturbation) -> Array:
             # A redundant arm (n > 6): the minimum-norm step, which keeps it near its home.
             return q + (jnp.linalg.solve(J, e) if J.shape[1] == 6 else J.T @ jnp.linalg.solve(J @ J.T, e))
 
-        # A loop, not NEWTON_STEPS copies: the arm's kinematics is traced (and compiled) once.
-        q = jax.lax.fori_loop(0, NEWTON_STEPS, newton, q0)
+        # Traced once, unrolled in the program: a while loop costs the MJX scenes more to compile
+        # and run than the straight line.
+        q = jax.lax.fori_loop(0, NEWTON_STEPS, newton, q0, unroll=True)
         moved = jnp.any(p.grasp_pos[i] != 0) | jnp.any(p.grasp_rot[i] != 0)
         qpos = qpos.at[h.qpos_adr[i]].set(jnp.where(moved, q, qpos[h.qpos_adr[i]]))
     return qpos
