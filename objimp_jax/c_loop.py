@@ -71,9 +71,9 @@ def run_c(
         mujoco.mj_forward(m, d)
     recs, bad = [], False
     for step in range(n_windows * timing.arm_every):
-        t = jax.device_put(np.asarray(step * scene.dt, dtype), dev)
         obj_tick, arm_tick_now = step % timing.object_every == 0, step % timing.arm_every == 0
         if obj_tick or arm_tick_now:
+            t = jax.device_put(np.asarray(step * scene.dt, dtype), dev)
             s_true, s = sense_j(*(jnp.asarray(x, dtype) for x in (d.qpos, d.qvel, d.sensordata)), step)
             if obj_tick:
                 cs = _c_object_tick(ctrl, task, cs, s, t)
