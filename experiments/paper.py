@@ -87,9 +87,7 @@ ALOHA_PRESS_BOUNDS = dataclasses.replace(metrics.PAPER_BOUNDS, force_cmd=5.0, fo
 # fig5's (press), and each arm's self-motion below 0.1 rad/s and its posture error below
 # 0.1 rad: with the posture term on, the lab model's worlds keep 8 times inside them; off,
 # every world leaves them (by 2 to 10 times) while the bar's bounds still hold.
-SELF_MOTION_BOUNDS = dict(self_motion_speed=0.1, posture_err=0.1)
-PANDA_DESCENT_BOUNDS = dataclasses.replace(metrics.PAPER_BOUNDS, **SELF_MOTION_BOUNDS)
-PANDA_PRESS_BOUNDS = dataclasses.replace(metrics.PAPER_BOUNDS, **SELF_MOTION_BOUNDS)
+PANDA_BOUNDS = dataclasses.replace(metrics.PAPER_BOUNDS, self_motion_speed=0.1, posture_err=0.1)
 
 EXPERIMENTS: dict[str, Experiment] = {
     e.name: e
@@ -193,7 +191,7 @@ EXPERIMENTS: dict[str, Experiment] = {
             duration=3.0,
             move=dict(dp=(0.0, 0.0, -0.10), angle=0.0, t0=0.3, T=2.0),
             description="two 7-joint Franka Emika Pandas lower a 0.4 kg bar 0.10 m along Z in 2.0 s (quintic)",
-            bounds=PANDA_DESCENT_BOUNDS,
+            bounds=PANDA_BOUNDS,
         ),
         Experiment(
             name="panda-press",
@@ -204,7 +202,7 @@ EXPERIMENTS: dict[str, Experiment] = {
             # fig5's timing: 0.06 m commanded in 3.0 s onto the pad 0.05 m below, contact near 2.39 s
             move=dict(dp=(0.0, 0.0, -0.06), angle=0.0, t0=0.3, T=3.0, force=10.0, detect_force=2.0, ramp=0.5),
             description="two 7-joint Pandas move the bar down onto a scale, detect it and press with 10 N",
-            bounds=PANDA_PRESS_BOUNDS,
+            bounds=PANDA_BOUNDS,
         ),
         Experiment(
             name="aloha-press",

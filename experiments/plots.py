@@ -25,8 +25,8 @@ from objimp_jax import metrics
 # objimp_jax.metrics sets the pass flags.
 def metric_bounds(b: metrics.Bounds = metrics.PAPER_BOUNDS) -> dict[str, tuple[float, str]]:
     """Each bounded metric's ``(bound, sense)`` under the bounds ``b`` (the paper's by default)."""
-    judged = (("self_motion_speed_max_rad_s", b.self_motion_speed), ("posture_err_max_rad", b.posture_err))
-    own = {name: (bound, "<") for name, bound in judged if bound is not None}
+    limits = zip(metrics.SELF_MOTION_METRICS, b.self_motion_limits, strict=True)
+    own = {name: (bound, "<") for name, bound in limits if bound is not None}
     return {
         "pos_err_max_m": (b.pos_err, "<"),
         "int_force_max_N": (b.int_force, "<"),

@@ -140,11 +140,8 @@ def jsonable(m: dict[str, Any]) -> dict[str, Any]:
 def bounds_text(kind: str, b: metrics.Bounds = metrics.PAPER_BOUNDS) -> dict[str, str]:
     """The bounds of an experiment of ``kind`` (``"free"`` or ``"contact"``), as metrics.json
     states them."""
-    own = {}
-    if b.self_motion_speed is not None:
-        own["self_motion_speed_max_rad_s"] = f"< {b.self_motion_speed} rad/s, every redundant arm"
-    if b.posture_err is not None:
-        own["posture_err_max_rad"] = f"< {b.posture_err} rad, every redundant arm"
+    limits = zip(metrics.SELF_MOTION_METRICS, b.self_motion_limits, ("rad/s", "rad"), strict=True)
+    own = {name: f"< {bound} {unit}, every redundant arm" for name, bound, unit in limits if bound is not None}
     if kind == "free":
         return {
             "pos_err_max_m": f"< {b.pos_err} m on every axis",

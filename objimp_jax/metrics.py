@@ -74,9 +74,19 @@ class Bounds:
     posture_err: float | None = None
 
     @property
+    def self_motion_limits(self) -> tuple[float | None, float | None]:
+        """The bounds of ``Record.self_motion``'s two columns (:data:`SELF_MOTION_METRICS`),
+        in order; ``None``: not judged."""
+        return (self.self_motion_speed, self.posture_err)
+
+    @property
     def judges_self_motion(self) -> bool:
         """Whether these bounds hold a redundant arm's self-motion to a bound."""
-        return self.self_motion_speed is not None or self.posture_err is not None
+        return any(b is not None for b in self.self_motion_limits)
+
+
+# The peaks of Record.self_motion's columns (speed, posture error), as the metrics name them.
+SELF_MOTION_METRICS = ("self_motion_speed_max_rad_s", "posture_err_max_rad")
 
 
 # Bounds of the paper (experiment 1, figure 4; experiment 2, figure 5).
@@ -259,15 +269,13 @@ def self_motion_metrics(rec: Record, bounds: Bounds = PAPER_BOUNDS) -> dict[str,
     recorded at every arm tick): the peak speed ``‖(I − J̄ J) q̇‖`` and the peak posture error
     ``‖(I − J̄ J)(q − q_rest)‖`` over arms, and ``pass_self_motion`` where ``bounds`` judges
     them (both below their bounds)."""
-    speed = jnp.max(rec.self_motion[..., 0])
-    posture = jnp.max(rec.self_motion[..., 1])
-    out = {"self_motion_speed_max_rad_s": speed, "posture_err_max_rad": posture}
+    peaks = [jnp.max(rec.self_motion[..., i]) for i in range(len(SELF_MOTION_METRICS))]
+    out = dict(zip(SELF_MOTION_METRICS, peaks, strict=True))
     if bounds.judges_self_motion:
         ok = jnp.ones((), bool)
-        if bounds.self_motion_speed is not None:
-            ok &= speed < bounds.self_motion_speed
-        if bounds.posture_err is not None:
-            ok &= posture < bounds.posture_err
+        for peak, bound in zip(peaks, bounds.self_motion_limits, strict=True):
+            if bound is not None:
+                ok &= peak < bound
         out["pass_self_motion"] = ok
     return out
 

@@ -153,9 +153,7 @@ def _self_motion_terms(rec: Record, b: metrics.Bounds) -> Array:
     """The recorded self-motion speed and posture error (T, k) over their bounds, those
     ``b`` sets, flattened (already ≥ 0: norms)."""
     parts = [
-        rec.self_motion[..., i].reshape(-1) / bound
-        for i, bound in enumerate((b.self_motion_speed, b.posture_err))
-        if bound is not None
+        rec.self_motion[..., i].reshape(-1) / bound for i, bound in enumerate(b.self_motion_limits) if bound is not None
     ]
     return jnp.concatenate(parts)
 
