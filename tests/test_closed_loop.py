@@ -193,11 +193,13 @@ def test_the_c_loops_ticks_see_one_argument_signature_priming_included(monkeypat
 # 8 to 40 times less, and are held to their own figures. The figures are the largest over two
 # CPUs: float32's rounding follows the vector width XLA compiles for, and on an Intel Xeon with
 # AVX-512 (2026-12-22) the height's difference was 2.9e-6 m where the AMD EPYC's was 9.1e-7 m
-# (the other figures within those above).
+# (the other figures within those above); on an AMD EPYC with AVX-512 (family 26, 2026-12-25)
+# the moment about Y was 0.0062 N m (the tests' settings; 0.0033 with XLA's defaults) and the
+# position along X 1.6e-6 m.
 F32_GAP = {
-    "pos_err_max_m": (1.5e-6, 4.7e-6, 2.9e-6),
+    "pos_err_max_m": (1.6e-6, 4.7e-6, 2.9e-6),
     "int_force_max_N": (0.015, 0.61, 0.081),
-    "int_moment_max_Nm": (0.045, 0.0039, 0.010),
+    "int_moment_max_Nm": (0.045, 0.0062, 0.010),
     "rot_err_max_rad": 1.6e-6,
 }
 
