@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from objimp_jax import engine, metrics, outputs, perturb, programs, progress, runtime
+from objimp_jax import engine, outputs, perturb, progress, runtime
 from objimp_jax.errors import ObjimpError
 from objimp_jax.experiments import batched, chunks, feasibility, tables
 from objimp_jax.experiments.config import (
@@ -416,10 +416,10 @@ def cdf_figure(kind: str, cols: dict[str, np.ndarray], bounds: Any = None) -> An
 
 def replay(path: str | pathlib.Path, out: str | pathlib.Path, solver: str | None = None) -> dict[str, Any]:
     """Re-run one world of a ``worst_*.json`` (its config, seed and index) as a single MJX
-    rollout and write what ``objimp reproduce`` writes (trajectory, metrics, figure), plus
+    rollout (``objimp reproduce``'s program, with the world's plant, noise and key) and write
+    what ``objimp reproduce`` writes (trajectory, metrics, figure), plus
     ``replay.json`` with the world's parameters. Returns the reproduce-style result.
     ``solver`` replaces the config's solver setting (:mod:`objimp_jax.solvers`)."""
-    from objimp_jax import mjx_loop
     from objimp_jax.experiments import config, reproduce
 
     out = outputs.check_output_dir(out, "replay")
@@ -440,16 +440,10 @@ def replay(path: str | pathlib.Path, out: str | pathlib.Path, solver: str | None
         draw = sample_world(cfg, runner.scene.k, w, runner.scene.n_joints)
         one = jax.tree_util.tree_map(lambda x: x[0], world_batch(cfg, runner, runner.controller(), {w: draw}, [w]))
         lat = (one.delay, one.jitter) if runner.latency else ()
-        run = mjx_loop.make_mjx_rollout(runner.scene, runner.timing, runner.n_windows)
         t0 = time.perf_counter()
         mx, d0 = engine.perturbed(runner.scene, runner.mx, runner.d0, one.plants)
         args = (mx, d0, one.ctrl, runner.task, one.noise, one.key, *lat)
-        t = runner.timing
-        parts = {"scene": exp.scene, "coulomb_scale": exp.coulomb_scale, "n_windows": runner.n_windows,
-                 "timing": t.key()}  # fmt: skip
-        if exp.bounds != metrics.PAPER_BOUNDS:  # the metrics' bounds are part of the program
-            parts["bounds"] = dataclasses.asdict(exp.bounds)
-        exe = programs.compile_program("replay", run, args, parts)
+        exe = reproduce.world_program(exp, runner.timing, args, dtype)  # objimp reproduce's program
         t1 = time.perf_counter()
         res = jax.block_until_ready(exe(*args))
         t2 = time.perf_counter()

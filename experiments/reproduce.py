@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from objimp_jax import c_loop, controller, metrics, mjx_loop, outputs, programs, records, solvers
+from objimp_jax import c_loop, controller, metrics, mjx_loop, outputs, plant, programs, records, solvers
 from objimp_jax.errors import ObjimpError
 from objimp_jax.experiments import paper
 from objimp_jax.plant import load_scene
@@ -56,7 +56,7 @@ def run_experiment(
         exp = dataclasses.replace(exp, solver=solvers.check_solver(solver))
     timing = paper.timing_for(exp)
     scene, _ = _compiled(bool(jax.config.jax_enable_x64), exp.scene, exp.coulomb_scale, timing, exp.duration, engine)
-    n_windows = round(exp.duration / (timing.arm_every * scene.dt))
+    n_windows = _n_windows(scene, timing, exp)
     t_start = time.perf_counter()
     if engine == "mjx":
         program, args = mjx_program(exp, dtype)
@@ -84,28 +84,43 @@ def run_experiment(
 
 def mjx_program(exp: paper.Experiment, dtype: Any = jnp.float64) -> tuple[programs.Program, tuple]:
     """The compiled single-world MJX rollout of ``exp`` and its arguments ``(mx, d0, ctrl,
-    task)`` (the experiment's gains, solver setting and task, the home state).
-
-    The program is compiled once per scene, horizon, argument structure (the solver setting
-    is part of the model's) and dtype in a process, and shared by the experiments of one
-    scene and duration (fig4 and fig4-rot); ``source`` is ``"memory"`` where it was.
+    task, noise, key)`` (the experiment's gains, solver setting and task, the home state,
+    sensors without noise): :func:`world_program`'s, which ``objimp replay`` runs too.
     """
     timing = paper.timing_for(exp)
-    scene, (fn, executables) = _compiled(
-        bool(jax.config.jax_enable_x64), exp.scene, exp.coulomb_scale, timing, exp.duration, "mjx"
-    )
-    n_windows = round(exp.duration / (timing.arm_every * scene.dt))
+    scene, _ = _compiled(bool(jax.config.jax_enable_x64), exp.scene, exp.coulomb_scale, timing, exp.duration, "mjx")
     ctrl = controller.nominal_controller(scene, paper.make_gains(exp, scene, dtype=dtype), timing, dtype)
     task = paper.build_task(exp, scene, dtype)
     mx, d0 = mjx_loop.mjx_home(scene, dtype)
-    args = (solvers.apply_solver(mx, exp.solver), d0, ctrl, task)
+    z = lambda *shape: jnp.zeros(shape, dtype)  # noqa: E731
+    noise = plant.SensorNoise(wrench_std=z(6), wrench_bias=z(scene.k, 6), q_std=z())  # x + 0: the readings exactly
+    args = (solvers.apply_solver(mx, exp.solver), d0, ctrl, task, noise, jax.random.PRNGKey(0))
+    return world_program(exp, timing, args, dtype), args
+
+
+def world_program(exp: paper.Experiment, timing: controller.Timing, args: tuple, dtype: Any) -> programs.Program:
+    """The compiled single-world MJX rollout of ``exp``'s scene and length for ``args``
+    ``(mx, d0, ctrl, task, noise, key[, delay, jitter])`` (:func:`objimp_jax.mjx_loop.make_mjx_rollout`).
+
+    One program per scene, horizon, timing, argument structure (the solver setting is part
+    of the model's) and dtype, shared by ``objimp reproduce`` and ``objimp replay`` and by
+    the experiments of one scene and duration (fig4 and fig4-rot); ``source`` is
+    ``"memory"`` where it was compiled earlier in the process.
+    """
+    scene, (fn, executables) = _compiled(
+        bool(jax.config.jax_enable_x64), exp.scene, exp.coulomb_scale, timing, exp.duration, "mjx"
+    )
     key = jax.tree_util.tree_structure(args), dtype
     if key not in executables:
-        parts = {"scene": exp.scene, "coulomb_scale": exp.coulomb_scale, "n_windows": n_windows,
+        parts = {"scene": exp.scene, "coulomb_scale": exp.coulomb_scale, "n_windows": _n_windows(scene, timing, exp),
                  "timing": timing.key()}  # fmt: skip
         executables[key] = programs.compile_program("rollout", fn, args, parts)
-        return executables[key], args
-    return dataclasses.replace(executables[key], source="memory", trace_s=0.0, compile_s=0.0), args
+        return executables[key]
+    return dataclasses.replace(executables[key], source="memory", trace_s=0.0, compile_s=0.0)
+
+
+def _n_windows(scene: Any, timing: controller.Timing, exp: paper.Experiment) -> int:
+    return max(1, round(exp.duration / (timing.arm_every * scene.dt)))
 
 
 @functools.cache
@@ -117,7 +132,7 @@ def _compiled(
     ``x64``: JAX's x64 mode, in which the scene's models are built (see
     :func:`objimp_jax.engine.scene`)."""
     scene = load_scene(scene_name, coulomb_scale=coulomb_scale)
-    n_windows = round(duration / (timing.arm_every * scene.dt))
+    n_windows = max(1, round(duration / (timing.arm_every * scene.dt)))
     fn = (mjx_loop.make_mjx_rollout(scene, timing, n_windows), {}) if engine == "mjx" else None
     return scene, fn
 

@@ -82,11 +82,11 @@ def test_true_wrenches_carry_the_bar(runs):
 
 def test_diverging_world_is_flagged_and_the_rollout_is_not_recompiled(runs):
     """A world whose state turns NaN is flagged, never silently kept; same compiled code."""
-    program, (mx, d0, ctrl, task) = reproduce.mjx_program(shared.experiment("fig4"))
+    program, (mx, d0, ctrl, task, *quiet) = reproduce.mjx_program(shared.experiment("fig4"))
     assert program.source == "memory"  # the README's and this module's run compiled it
     d_nan = d0.replace(qvel=d0.qvel.at[0].set(jnp.nan))
     with shared.compile_events() as compiled:
-        out = jax.block_until_ready(program(mx, d_nan, ctrl, task))
+        out = jax.block_until_ready(program(mx, d_nan, ctrl, task, *quiet))
     assert bool(out.diverged) and not bool(runs[0]["rollout"].diverged)
     assert compiled == []
 
@@ -109,9 +109,9 @@ def test_vmap_over_worlds_matches_single_runs(runs):
     20 % heavier than the controller believes, float64) gives each world the metrics of
     its own single run; the two differ."""
     exp = shared.experiment("fig4")
-    program, (mx, d0, ctrl, task) = reproduce.mjx_program(exp)
+    program, (mx, d0, ctrl, task, *quiet) = reproduce.mjx_program(exp)
     scene = plant.load_scene(exp.scene, coulomb_scale=exp.coulomb_scale)
-    heavy = program(plant.scale_object(mx, scene, 1.2), d0, ctrl, task)
+    heavy = program(plant.scale_object(mx, scene, 1.2), d0, ctrl, task, *quiet)
     singles = [reproduce.experiment_metrics(exp, r) for r in (runs[0]["rollout"], heavy)]
     from objimp_jax import runtime
     from objimp_jax.experiments import batched

@@ -18,7 +18,7 @@ import pytest
 import shared
 
 from objimp_jax import runtime
-from objimp_jax.experiments import config, montecarlo, sweep, tables
+from objimp_jax.experiments import config, montecarlo, reproduce, sweep, tables
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("dual_bar")]
 
@@ -144,13 +144,15 @@ def test_montecarlo_summary_and_determinism(mc_run, tmp_path):
 
 def test_replay_is_its_monte_carlo_world(mc_run, tmp_path, capsys):
     """``objimp replay worst_1.json`` runs that world alone (one MJX rollout with the
-    world's plant, noise and key) and reads the metrics the batched run gave it."""
+    world's plant, noise and key, in ``objimp reproduce``'s program: the short fig4's,
+    compiled by this session already) and reads the metrics the batched run gave it."""
     from objimp_jax import cli
 
     _, out_a, _, _ = mc_run
     worst = json.loads((out_a / "worst_1.json").read_text())
     row = _rows(out_a / "results.csv")[worst["world"]]
     out = tmp_path / "replay"
+    reproduce.mjx_program(shared.experiment("fig4"))  # in memory already where the README's example ran
     assert cli.main(["replay", str(out_a / "worst_1.json"), "--out", str(out)]) == 0
     doc = json.loads((out / "metrics.json").read_text())
     got = tables.flat_columns({k: np.asarray([v]) for k, v in doc["metrics"].items()})
@@ -163,7 +165,8 @@ def test_replay_is_its_monte_carlo_world(mc_run, tmp_path, capsys):
         else:  # batched and single float64 rollouts of one world: equal to rounding
             assert abs(float(got[k][0]) - v) <= _rounding(k, v), k
             assert float(row[k]) == v, k
-    assert doc["pass"] == worst["metrics"]["pass"] and doc["program"]["name"] == "replay"
+    assert doc["pass"] == worst["metrics"]["pass"] and doc["program"]["name"] == "rollout"
+    assert doc["program"]["source"] == "memory"  # the short fig4's program, not one of its own
     info = json.loads((out / "replay.json").read_text())
     assert info["world"] == worst["world"] and info["parameters"] == worst["parameters"]
     assert capsys.readouterr().out.startswith("replay: ")
