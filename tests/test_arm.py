@@ -13,8 +13,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-import roboticstoolbox as rtb
-from spatialmath import SE3
 
 from objimp_jax import arm, arm_dh
 from objimp_jax.arm_dh import ArmParams
@@ -38,9 +36,16 @@ CASES = list(range(N_CONFIGS))
 pytestmark = pytest.mark.usefixtures("_x64")  # conftest.py
 
 
+def _puma560():
+    """Corke's Robotics Toolbox PUMA 560 (imported here, not at collection: 3 s)."""
+    import roboticstoolbox as rtb
+
+    return rtb.models.DH.Puma560()
+
+
 @pytest.fixture(scope="module")
 def robot():
-    return rtb.models.DH.Puma560()
+    return _puma560()
 
 
 @pytest.fixture(scope="module")
@@ -54,6 +59,8 @@ def params(_x64):
 
 
 def _pose(rpy, xyz) -> np.ndarray:
+    from spatialmath import SE3
+
     return SE3.Trans(*xyz) @ SE3.RPY(*rpy)
 
 
@@ -195,7 +202,9 @@ def test_fk_composes_base_and_tool(robot, params_bt, jitted, T_world_base, T_lin
 
 
 def test_toolbox_with_base_and_tool_agrees(params_bt, jitted, T_world_base, T_link6_tool):
-    r = rtb.models.DH.Puma560()
+    from spatialmath import SE3
+
+    r = _puma560()
     r.base = SE3(T_world_base)
     r.tool = SE3(T_link6_tool)
     for q in Q_SAMPLES[:4]:
