@@ -11,8 +11,6 @@ from mujoco import mjx
 from objimp_jax.errors import ObjimpError
 from objimp_jax.scenes import known_scenes, scene_path
 
-rtb = pytest.importorskip("roboticstoolbox")
-
 # Relative tolerance of every toolbox comparison. What is left comes from the 1e-7 kg
 # flange and sensor bodies (about 4e-8 on M, 1.5e-7 on forces).
 REL_TOL = 1e-6
@@ -33,6 +31,7 @@ def model() -> mujoco.MjModel:
 
 @pytest.fixture(scope="module")
 def puma():
+    rtb = pytest.importorskip("roboticstoolbox")  # here, not at collection: 3 s for each pytest worker
     return rtb.models.DH.Puma560()
 
 
