@@ -91,16 +91,14 @@ class Runner:
 
     def n_windows_for(self, exp: paper.Experiment) -> int:
         scene = engine.scene(exp.scene, exp.coulomb_scale)
-        return max(1, round(exp.duration / (self.timing.arm_every * scene.dt)))
+        return self.timing.windows(exp.duration, scene.dt)
 
     def controller(self, **gain_overrides: Any) -> controller.Controller:
         gains = paper.make_gains(self.exp, self.scene, dtype=self.dtype, **gain_overrides)
         return controller.nominal_controller(self.scene, gains, self.timing, self.dtype)
 
     def zero_noise(self) -> plant.SensorNoise:
-        k = self.scene.k
-        z = lambda *s: jnp.zeros(s, self.dtype)  # noqa: E731
-        return plant.SensorNoise(wrench_std=z(6), wrench_bias=z(k, 6), q_std=z())
+        return plant.SensorNoise.none(self.scene.k, self.dtype)
 
     def nominal_plants(self, obj_scale: Any) -> perturb.PlantPerturbation:
         """Plants that differ from the scene only by a factor on the object's mass (B,)."""

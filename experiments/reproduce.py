@@ -56,7 +56,7 @@ def run_experiment(
         exp = dataclasses.replace(exp, solver=solvers.check_solver(solver))
     timing = paper.timing_for(exp)
     scene, _ = _compiled(bool(jax.config.jax_enable_x64), exp.scene, exp.coulomb_scale, timing, exp.duration, engine)
-    n_windows = _n_windows(scene, timing, exp)
+    n_windows = timing.windows(exp.duration, scene.dt)
     t_start = time.perf_counter()
     if engine == "mjx":
         program, args = mjx_program(exp, dtype)
@@ -92,8 +92,7 @@ def mjx_program(exp: paper.Experiment, dtype: Any = jnp.float64) -> tuple[progra
     ctrl = controller.nominal_controller(scene, paper.make_gains(exp, scene, dtype=dtype), timing, dtype)
     task = paper.build_task(exp, scene, dtype)
     mx, d0 = mjx_loop.mjx_home(scene, dtype)
-    z = lambda *shape: jnp.zeros(shape, dtype)  # noqa: E731
-    noise = plant.SensorNoise(wrench_std=z(6), wrench_bias=z(scene.k, 6), q_std=z())  # x + 0: the readings exactly
+    noise = plant.SensorNoise.none(scene.k, dtype)
     args = (solvers.apply_solver(mx, exp.solver), d0, ctrl, task, noise, jax.random.PRNGKey(0))
     return world_program(exp, timing, args, dtype), args
 
@@ -112,15 +111,11 @@ def world_program(exp: paper.Experiment, timing: controller.Timing, args: tuple,
     )
     key = jax.tree_util.tree_structure(args), dtype
     if key not in executables:
-        parts = {"scene": exp.scene, "coulomb_scale": exp.coulomb_scale, "n_windows": _n_windows(scene, timing, exp),
-                 "timing": timing.key()}  # fmt: skip
+        parts = {"scene": exp.scene, "coulomb_scale": exp.coulomb_scale,
+                 "n_windows": timing.windows(exp.duration, scene.dt), "timing": timing.key()}  # fmt: skip
         executables[key] = programs.compile_program("rollout", fn, args, parts)
         return executables[key]
     return dataclasses.replace(executables[key], source="memory", trace_s=0.0, compile_s=0.0)
-
-
-def _n_windows(scene: Any, timing: controller.Timing, exp: paper.Experiment) -> int:
-    return max(1, round(exp.duration / (timing.arm_every * scene.dt)))
 
 
 @functools.cache
@@ -132,8 +127,7 @@ def _compiled(
     ``x64``: JAX's x64 mode, in which the scene's models are built (see
     :func:`objimp_jax.engine.scene`)."""
     scene = load_scene(scene_name, coulomb_scale=coulomb_scale)
-    n_windows = max(1, round(duration / (timing.arm_every * scene.dt)))
-    fn = (mjx_loop.make_mjx_rollout(scene, timing, n_windows), {}) if engine == "mjx" else None
+    fn = (mjx_loop.make_mjx_rollout(scene, timing, timing.windows(duration, scene.dt)), {}) if engine == "mjx" else None
     return scene, fn
 
 

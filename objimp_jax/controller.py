@@ -51,6 +51,10 @@ class Timing:
         """What of the timing shapes a compiled rollout (for program keys)."""
         return [self.object_every, self.arm_every, self.object_lag]
 
+    def windows(self, duration: float, dt: float) -> int:
+        """The arm windows of a run of ``duration`` s at physics step ``dt`` (at least one)."""
+        return max(1, round(duration / (self.arm_every * dt)))
+
     @staticmethod
     def single_rate(n: int) -> Timing:
         return Timing(object_every=n, arm_every=n)

@@ -543,6 +543,12 @@ class SensorNoise:
     wrench_bias: Array
     q_std: Array
 
+    @staticmethod
+    def none(k: int, dtype: Any) -> SensorNoise:
+        """No noise and no bias on ``k`` wrists: :func:`add_noise` returns the reading exactly (x + 0)."""
+        return SensorNoise(wrench_std=jnp.zeros(6, dtype), wrench_bias=jnp.zeros((k, 6), dtype),
+                           q_std=jnp.zeros((), dtype))  # fmt: skip
+
 
 def add_noise(s: Sensed, noise: SensorNoise, key: Array) -> Sensed:
     """A noisy copy of a reading: bias and Gaussian noise on the wrist wrenches, noise on q.
