@@ -63,20 +63,25 @@ BENCH = {
     "float32": {"batches": "65536", "sections": "mjx,c_engine,memory", "share": 0.4},
     "float64": {"batches": "65536", "sections": "mjx,memory", "share": 0.3},
 }
+# --rehearsal: the --quick sections, each precision's rollouts on the Monte Carlo's worlds and
+# horizon below (2 worlds, 147 arm windows of 17 steps: 0.25 s), timed once, so that they are
+# the jobs' programs: the Monte Carlo then runs the float64 one without compiling (and a test
+# session reads both from its program cache).
+REHEARSAL_STEPS = 147 * 17
 REHEARSAL_BENCH = {
-    "float32": {"batches": None, "sections": None, "share": 1.0},
-    "float64": {"batches": "8", "sections": "mjx", "share": 1.0},
+    "float32": {"batches": "2", "steps": REHEARSAL_STEPS, "repeats": 1, "sections": None, "share": 1.0},
+    "float64": {"batches": "2", "steps": REHEARSAL_STEPS, "repeats": 1, "sections": "mjx", "share": 1.0},
 }
 # --rehearsal: the configs' keys replaced (tiny worlds and iterations). The Monte Carlo and the
-# sweep run the test suite's batched program (fig4, 0.25 s, 2 worlds, float64, no latency),
-# which a test session compiles once for all its processes (tests/README.md).
+# sweep run the test suite's batched program (fig4, 0.25 s, 2 worlds, float64; it reads the
+# Monte Carlo's drawn latency as inputs), which a test session compiles once for all its
+# processes (tests/README.md).
 REHEARSAL = {
     "montecarlo": {"n_worlds": 4, "duration": 0.25, "chunk": 2},
     "sweep": {"duration": 0.25, "chunk": 2},
     "tune": {"duration": 0.01, "n_train_worlds": 2, "n_heldout_worlds": 2, "chunk": 4,
              "tune": {"iterations": 3, "heldout_every": 2}, "search": {"methods": ["random"], "samples": 2}},
 }  # fmt: skip
-REHEARSAL_NO_LATENCY = ("control_delay", "period_jitter")
 
 
 class XlaCacheEvents:
@@ -114,7 +119,7 @@ def config_path(name: str) -> pathlib.Path:
 
 def raw_config(part: str, rehearsal: bool) -> dict[str, Any]:
     """The parsed TOML of a part's config, with :data:`REHEARSAL`'s keys under ``rehearsal``
-    (the sweep's axes cut to 2 x 2 x 1 values, the Monte Carlo's latency left out)."""
+    (the sweep's axes cut to 2 x 2 x 1 values)."""
     from objimp_jax.experiments import config
 
     raw = config.load_toml(config_path(CONFIGS[part]))
@@ -123,8 +128,6 @@ def raw_config(part: str, rehearsal: bool) -> dict[str, Any]:
     raw = copy.deepcopy(raw)
     for k, v in REHEARSAL[part].items():
         raw[k] = {**raw.get(k, {}), **v} if isinstance(v, dict) else v
-    if part == "montecarlo":  # no latency: the sweep's program, compiled once for both
-        raw["uncertain"] = {k: v for k, v in raw["uncertain"].items() if k not in REHEARSAL_NO_LATENCY}
     if part == "sweep":
         axes = {k: (v[:2] if isinstance(v, list) else {**v, "num": 2}) for k, v in raw["axes"].items()}
         raw["axes"] = {k: (v[:1] if k == "object_mass_scale" else v) for k, v in axes.items()}
@@ -174,7 +177,8 @@ def part_bench(ctx: dict[str, Any]) -> dict[str, Any]:
             break
         budget = None if ctx["rehearsal"] else min(left, s["share"] * ctx["budget_s"])
         d = bench_run.run(quick=ctx["rehearsal"], out=str(ctx["out"] / f"bench_{prec}.json"), batches=s["batches"],
-                          sections=s["sections"], budget_s=budget, precision=prec)  # fmt: skip
+                          steps=s.get("steps"), repeats=s.get("repeats"), sections=s["sections"], budget_s=budget,
+                          precision=prec)  # fmt: skip
         ctx["late_compiles"] |= bool(d.get("compiling_during_runs"))
         doc["runs"][prec] = d
     runs = doc["runs"]
@@ -186,7 +190,7 @@ def part_bench(ctx: dict[str, Any]) -> dict[str, Any]:
     def ratio_of(best: dict[str, Any] | None) -> float | None:
         return best["env_steps_per_s"] / c_rate if best and c_rate else None
 
-    row_keys = ("batch", "env_steps_per_s", "run_s", "lower_s", "compile_s")
+    row_keys = ("batch", "env_steps_per_s", "run_s", "lower_s", "compile_s", "program_source")
     doc["side_by_side"] = {
         p: {
             "best": d.get("best"),

@@ -1,6 +1,11 @@
 """Batched MJX closed-loop rollouts (``per_batch``, and ``scaling`` over devices): the tracing and
 compilation of every batched program of the bench (:class:`Compiler`), and the throughput of
-``jax.vmap`` over worlds under one ``jax.jit`` at each batch size."""
+``jax.vmap`` over worlds under one ``jax.jit`` at each batch size.
+
+The rollouts measured are the jobs' own program (:func:`objimp_jax.experiments.batched.batched_program`:
+sweeps and Monte Carlo run it, with the figure's metrics of every world), compiled through the
+program cache under the jobs' key: a job of the same shape after a bench, or a bench after it,
+compiles nothing again."""
 
 from __future__ import annotations
 
@@ -11,9 +16,10 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-from objimp_jax import metrics, mjx_loop, records, sharding
+from objimp_jax import engine, perturb, plant, programs, sharding
 from objimp_jax.bench.common import (
     Setup,
     log,
@@ -25,22 +31,30 @@ from objimp_jax.bench.common import (
     windows_for,
     world_scales,
 )
-
-
-def world_summary(out: records.Rollout) -> dict[str, jax.Array]:
-    """What each world of a sweep returns: its figure-4 metrics and divergence flag."""
-    m = metrics.free_motion_metrics(out.records)
-    return {"pos_err_max_m": m["pos_err_max_m"], "int_force_max_N": m["int_force_max_N"], "diverged": out.diverged}
+from objimp_jax.experiments import batched
 
 
 def batched_rollout(setup: Setup, n_windows: int) -> Callable:
-    """``(mx, d0, ctrl, task, scales) -> per-world summaries``, vmapped over ``scales``."""
-    run = mjx_loop.make_mjx_rollout(setup.scene, setup.timing, n_windows)
+    """The jobs' batched program of the setup's experiment on ``n_windows``, ``(mx, d0, task,
+    worlds) -> per-world metrics`` (jitted)."""
+    exp = setup.exp
+    x64 = bool(jax.config.jax_enable_x64)
+    return batched.batched_program(x64, exp.scene, exp.coulomb_scale, setup.timing, n_windows, exp.kind,
+                                   bounds=exp.bounds)[1]  # fmt: skip
 
-    def one(mx, d0, ctrl, task, s):
-        return world_summary(run(mx, d0, scaled(ctrl, s), task))
 
-    return jax.vmap(one, in_axes=(None, None, None, None, 0))
+def world_batch(setup: Setup, batch: int, n_windows: int) -> engine.World:
+    """``batch`` worlds of the nominal plant, without sensor noise, world ``i`` with its
+    target stiffness and damping scaled by :func:`world_scales`'s ``i``-th factor (the C
+    engine's bench runs the same worlds)."""
+    dtype = setup.dtype
+    s = world_scales(batch, dtype)
+    ctrls = jax.vmap(lambda x: scaled(setup.ctrl, x))(s)
+    k = setup.scene.k
+    each = lambda tree: jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch, *jnp.shape(x))), tree)  # noqa: E731
+    plants, noise = each(perturb.nominal(setup.scene, dtype)), each(plant.SensorNoise.none(k, dtype))
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(0), i))(jnp.arange(batch))
+    return engine.worlds(ctrls, plants, noise, keys, n_windows, dtype)
 
 
 @dataclasses.dataclass
@@ -58,6 +72,9 @@ class _Program:
     alone: bool = False
     future: Any = None
     n_devices: int = 1
+    task: Callable[[], tuple[Any, float]] | None = None  # compiles it: (executable, compile s)
+    source: str = "traced"  # where a program-cache compile found it (programs.Program.source)
+    executable: Any = None  # XLA's executable (memory_analysis)
 
 
 # Compiler options of the MJX programs; --quick trades run speed for compile time
@@ -91,27 +108,47 @@ class Compiler:
         self.errors: dict[str, str] = {}
 
     def add(self, name: str, fn: Callable, args: tuple, **fields: Any) -> _Program:
+        """Trace ``fn`` for ``args`` here and queue its compile."""
         p = _Program(name=name, args=args, **fields)
         t = now()
         p.lowered = jax.jit(fn).lower(*args)
         p.lower_s = now() - t
+        p.task = lambda: compile_timed(p.lowered)
+        log(f"  {name}: traced in {p.lower_s:.1f} s")
+        return self._queue(p)
+
+    def add_lowered(self, name: str, lowered: programs.Lowered, args: tuple, **fields: Any) -> _Program:
+        """Queue a program traced (or read) through the program cache
+        (:func:`objimp_jax.programs.lower_program`): only XLA's compile is left."""
+        p = _Program(name=name, args=args, lower_s=lowered.trace_s, source=lowered.source, **fields)
+
+        def task() -> tuple[Any, float]:
+            prog = lowered.compile()
+            p.executable = prog.executable
+            return prog, prog.compile_s
+
+        p.task = task
+        how = "traced" if p.source == "traced" else f"read from the program {p.source}"
+        log(f"  {name}: {how} in {p.lower_s:.1f} s")
+        return self._queue(p)
+
+    def _queue(self, p: _Program) -> _Program:
         self.programs.append(p)
         with self.lock:
             if self.first is None and self.first_alone:
                 p.alone = True
-                p.future = self.first = self.pool.submit(compile_timed, p.lowered)
+                p.future = self.first = self.pool.submit(p.task)
                 self.first.add_done_callback(lambda _: self._flush())
             elif self.first is not None and not self.first.done():
                 self.queue.append(p)
             else:
-                p.future = self.pool.submit(compile_timed, p.lowered)
-        log(f"  {name}: traced in {p.lower_s:.1f} s")
+                p.future = self.pool.submit(p.task)
         return p
 
     def _flush(self) -> None:
         with self.lock:
             for p in self.queue:
-                p.future = self.pool.submit(compile_timed, p.lowered)
+                p.future = self.pool.submit(p.task)
             self.queue = []
 
     def wait(self, deadline: float | None = None) -> list[str]:
@@ -160,9 +197,16 @@ class MjxBench:
         setup = self.setup
         for b in batches:
             nw = windows_for(b, steps, setup.timing.arm_every, env_steps_per_run, min_windows)
-            args = (setup.mx, setup.d0, setup.ctrl, setup.task, world_scales(b, setup.dtype))
-            p = self.compiler.add(f"rollout batch {b}", batched_rollout(setup, nw), args, batch=b, n_windows=nw)
-            self.progs.append(p)
+            args = (setup.mx, setup.d0, setup.task, world_batch(setup, b, nw))
+            self.progs.append(self.add(f"rollout batch {b}", args, nw, batch=b))
+
+    def add(self, name: str, args: tuple, n_windows: int, **fields: Any) -> _Program:
+        """The jobs' program for ``args`` ``(mx, d0, task, worlds)``, traced here (or read from
+        the program cache) and queued to compile."""
+        setup, options = self.setup, dict(COMPILER_OPTIONS) or None
+        fn = batched_rollout(setup, n_windows)
+        lowered = batched.lower_batched(fn, args, setup.exp, setup.timing, n_windows, options)
+        return self.compiler.add_lowered(name, lowered, args, n_windows=n_windows, **fields)
 
     def measure(self, repeats: int) -> list[dict[str, Any]]:
         arm_every = self.setup.timing.arm_every
@@ -181,7 +225,8 @@ class MjxBench:
                 "lower_s": p.lower_s,
                 "compile_s": p.compile_s,
                 "compile_alone": p.alone,
-                "memory": memory_analysis(p.compiled),
+                "program_source": p.source,
+                "memory": memory_analysis(p.executable),
                 "diverged_worlds": int(np.sum(np.asarray(out["diverged"]))),
                 "pos_err_max_m": float(np.max(np.asarray(out["pos_err_max_m"]))),
             }
@@ -210,11 +255,9 @@ class ScalingBench(MjxBench):
         nw = windows_for(per_device, steps, setup.timing.arm_every, env_steps_per_run, min_windows)
         for n in device_counts(len(devs)):
             b = per_device * n
-            shared = sharding.replicate((setup.mx, setup.d0, setup.ctrl, setup.task), devs[:n])
-            args = (*shared, sharding.shard_worlds(world_scales(b, setup.dtype), devs[:n]))
-            p = self.compiler.add(f"scaling {n} device(s)", batched_rollout(setup, nw), args, batch=b, n_windows=nw)
-            p.n_devices = n
-            self.progs.append(p)
+            shared = sharding.replicate((setup.mx, setup.d0, setup.task), devs[:n])
+            args = (*shared, sharding.shard_worlds(world_batch(setup, b, nw), devs[:n]))
+            self.progs.append(self.add(f"scaling {n} device(s)", args, nw, batch=b, n_devices=n))
 
     def measure(self, repeats: int) -> dict[str, Any]:
         n_dev = {p.batch: p.n_devices for p in self.progs}

@@ -33,7 +33,6 @@ def batched_program(
     timing: controller.Timing,
     n_windows: int,
     kind: str,
-    latency: bool,
     task_per_world: bool = False,
     bounds: metrics.Bounds = metrics.PAPER_BOUNDS,
 ):
@@ -43,7 +42,7 @@ def batched_program(
     and horizon run in one call. ``x64``: JAX's x64 mode, in which the scene's nominal
     models are built and become the program's constants (:func:`objimp_jax.engine.scene`)."""
     scene = engine.scene(scene_name, coulomb_scale)
-    rollout, in_axes = engine.world_rollout(scene, timing, n_windows, latency, task_per_world)
+    rollout, in_axes = engine.world_rollout(scene, timing, n_windows, task_per_world)
 
     def one(mx0, d0, task, world):
         return metrics.rollout_metrics(kind, rollout(mx0, d0, task, world), scene.nominal.grasps, bounds)
@@ -62,7 +61,9 @@ class Runner:
     def __init__(
         self, exp: paper.Experiment, dtype: Any, timing: controller.Timing | None = None, latency: bool = False
     ):
-        """``exp.solver`` is the plant's constraint-solver setting (:mod:`objimp_jax.solvers`)."""
+        """``exp.solver`` is the plant's constraint-solver setting (:mod:`objimp_jax.solvers`);
+        ``latency``: the run draws its worlds' actuation delays and jitters (the program is
+        the same either way: every world carries them, zero where none is drawn)."""
         self.exp = exp
         self.dtype = dtype
         self.timing = paper.timing_for(exp) if timing is None else timing
@@ -80,7 +81,6 @@ class Runner:
             self.timing,
             self.n_windows,
             exp.kind,
-            latency,
             bounds=exp.bounds,
         )
         self.task = paper.build_task(exp, self.scene, dtype)
@@ -112,11 +112,9 @@ class Runner:
         """A batch of worlds (a leading world axis on every argument): ``plants`` is a batch
         of :class:`~objimp_jax.perturb.PlantPerturbation` or, for plants that differ only in
         the object's mass, (B,) factors on it; ``delay`` (B,) and ``jitter`` (B, n_windows)
-        integers (physics steps, zero where not given) need a runner built with ``latency=True``."""
+        integers (physics steps, zero where not given)."""
         if not isinstance(plants, perturb.PlantPerturbation):
             plants = self.nominal_plants(plants)
-        if (delay is not None or jitter is not None) and not self.latency:
-            raise ValueError("this runner was built without latency")
         return engine.worlds(ctrls, plants, noise, keys, self.n_windows, self.dtype, delay, jitter)
 
     def run_gains(self, gains: list[dict[str, Any]], object_mass_scale: Any = None, seeds: Any = None):
@@ -157,14 +155,32 @@ class Runner:
     def compile(self, args: tuple) -> programs.Program:
         """The batched rollout compiled for ``args`` (:meth:`program_args`), from the program
         cache where it holds it; recorded in :attr:`records`."""
-        exp, t = self.exp, self.timing
-        parts = {"scene": exp.scene, "coulomb_scale": exp.coulomb_scale, "kind": exp.kind, "latency": self.latency,
-                 "n_windows": self.n_windows, "timing": t.key()}  # fmt: skip
-        if exp.bounds != metrics.PAPER_BOUNDS:  # the metrics' bounds are part of the program
-            parts["bounds"] = dataclasses.asdict(exp.bounds)
-        prog = programs.compile_program("batched", self._fn, args, parts)
+        prog = compile_batched(self._fn, args, self.exp, self.timing, self.n_windows)
         self.records.append(prog.record())
         return prog
+
+
+def compile_batched(fn: Any, args: tuple, exp: paper.Experiment, timing: controller.Timing, n_windows: int):
+    """:func:`batched_program`'s ``fn`` of ``exp`` compiled for ``args`` ``(mx, d0, task,
+    worlds)``, through the program cache (:func:`lower_batched`)."""
+    return lower_batched(fn, args, exp, timing, n_windows).compile()
+
+
+def lower_batched(
+    fn: Any,
+    args: tuple,
+    exp: paper.Experiment,
+    timing: controller.Timing,
+    n_windows: int,
+    compiler_options: dict[str, Any] | None = None,
+) -> programs.Lowered:
+    """:func:`batched_program`'s ``fn`` of ``exp`` for ``args``, traced or read from the program
+    cache under one key for every caller (the jobs' runner, the bench), not compiled yet."""
+    parts = {"scene": exp.scene, "coulomb_scale": exp.coulomb_scale, "kind": exp.kind, "n_windows": n_windows,
+             "timing": timing.key()}  # fmt: skip
+    if exp.bounds != metrics.PAPER_BOUNDS:  # the metrics' bounds are part of the program
+        parts["bounds"] = dataclasses.asdict(exp.bounds)
+    return programs.lower_program("batched", fn, args, parts, compiler_options)
 
 
 # Worlds per chunk when the config sets none (the config's ``chunk`` is an upper bound on

@@ -35,7 +35,7 @@ class World:
       plants: the plant's perturbation (true object, grasps, arm links, joint friction).
       noise: the sensors' noise and bias.
       key: the PRNG key of the sensor noise.
-      delay: () int32 actuation delay, physics steps (read only by a latency rollout).
+      delay: () int32 actuation delay, physics steps (zero: the torques apply at the tick).
       jitter: (n_windows,) int32 per-window jitter of the actuation instant, physics steps.
     """
 
@@ -95,18 +95,18 @@ def perturbed(sc: Scene, mx0: Any, d0: Any, plants: perturb.PlantPerturbation) -
 
 
 def world_rollout(
-    sc: Scene, timing: Timing, n_windows: int, latency: bool, task_per_world: bool = False
+    sc: Scene, timing: Timing, n_windows: int, task_per_world: bool = False
 ) -> tuple[Callable[[Any, Any, Task, World], Rollout], tuple]:
     """The rollout of one world, ``(mx0, d0, task, world) -> Rollout`` over ``n_windows``
     arm windows on the world's plant (:func:`perturbed`), and its ``in_axes``: model and
     home state shared, the task shared or (``task_per_world``) batched, the world batched.
-    ``latency``: the world's delay and jitter delay the torques (:mod:`objimp_jax.mjx_loop`);
-    without it they are not read."""
+    The world's delay and jitter delay its torques (:mod:`objimp_jax.mjx_loop`); at zero
+    (every world without drawn latency) the torques apply at the tick, so worlds with and
+    without latency run one program."""
     run = mjx_loop.make_mjx_rollout(sc, timing, n_windows)
 
     def rollout(mx0: Any, d0: Any, task: Task, world: World) -> Rollout:
         mx, d = perturbed(sc, mx0, d0, world.plants)
-        lat = (world.delay, world.jitter) if latency else ()
-        return run(mx, d, world.ctrl, task, world.noise, world.key, *lat)
+        return run(mx, d, world.ctrl, task, world.noise, world.key, world.delay, world.jitter)
 
     return rollout, (None, None, 0 if task_per_world else None, 0)

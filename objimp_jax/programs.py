@@ -65,6 +65,20 @@ def xla_flags(options: dict[str, Any]) -> str:
     return " ".join(f"--{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in options.items())
 
 
+def beyond_xla_flags(options: dict[str, Any] | None) -> dict[str, Any] | None:
+    """``options`` without those that ``XLA_FLAGS`` already sets to the same value (they
+    change nothing: a program compiled with them is the one compiled without), ``None`` where
+    none is left: so that both requests get one key."""
+    if not options:
+        return None
+    env = {}
+    for tok in os.environ.get("XLA_FLAGS", "").split():
+        k, _, v = tok.removeprefix("--").partition("=")
+        env[k] = v
+    left = {k: v for k, v in options.items() if env.get(k) != xla_flags({k: v}).partition("=")[2]}
+    return left or None
+
+
 def cache_dir() -> pathlib.Path | None:
     """The cache folder, or ``None`` where ``OBJIMP_CACHE`` turns caching off or where the
     folder is not safe to run programs from (:func:`unsafe_reason`: then with a warning)."""
@@ -171,6 +185,7 @@ class Program:
         the program cache) or ``"memory"`` (compiled earlier in this process).
       trace_s: s spent tracing (or reading the traced program from the cache).
       compile_s: s spent in XLA's compile (or reading it from JAX's cache).
+      executable: XLA's compiled executable (its ``memory_analysis``, for the bench).
     """
 
     name: str
@@ -179,6 +194,7 @@ class Program:
     compile_s: float
     _call: Callable[..., Any]
     _out_tree: Any = None
+    executable: Any = None
 
     def __call__(self, *args: Any) -> Any:
         import jax
@@ -196,8 +212,8 @@ class Program:
         return {"name": self.name, "source": self.source, "trace_s": self.trace_s, "compile_s": self.compile_s}
 
 
-# The programs of this process by cache folder and key: (executable, output structure).
-_IN_PROCESS: dict[tuple[str, str], tuple[Callable[..., Any], Any]] = {}
+# The programs of this process by cache folder and key: (call, output structure, executable).
+_IN_PROCESS: dict[tuple[str, str], tuple[Callable[..., Any], Any, Any]] = {}
 
 
 def forget() -> None:
@@ -273,20 +289,55 @@ def compile_program(
       compiler_options: XLA options of ``Lowered.compile`` (with those an MJCF arm model
         needs where ``args`` hold one: :data:`objimp_jax.xla_options.COMPILER_OPTIONS`).
     """
+    return lower_program(name, fn, args, key_parts, compiler_options).compile()
+
+
+@dataclasses.dataclass
+class Lowered:
+    """A program traced (or read from the cache) and not compiled yet: :meth:`compile` gives
+    the :class:`Program`. Tracing holds Python; XLA's compile does not, so a caller may
+    compile on a thread while it traces the next program (the bench does)."""
+
+    name: str
+    source: str
+    trace_s: float
+    _compile: Callable[[], tuple[Callable[..., Any], Any, Any]]  # () -> (call, out_tree, executable)
+    _done: Program | None = None
+
+    def compile(self) -> Program:
+        if self._done is None:
+            t = time.perf_counter()
+            call, out_tree, exe = self._compile()
+            self._done = Program(self.name, self.source, self.trace_s, time.perf_counter() - t, call, out_tree, exe)
+        return self._done
+
+
+def lower_program(
+    name: str,
+    fn: Callable[..., Any],
+    args: tuple[Any, ...],
+    key_parts: dict[str, Any] | None = None,
+    compiler_options: dict[str, Any] | None = None,
+) -> Lowered:
+    """The first half of :func:`compile_program` (same arguments): the key, the cache's
+    traced program or a new trace, without XLA's compile."""
     import jax
     import numpy as np
 
     from objimp_jax import xla_options
 
-    compiler_options = xla_options.compiler_options(args, compiler_options)
+    compiler_options = beyond_xla_flags(xla_options.compiler_options(args, compiler_options))
     leaves, in_tree = jax.tree_util.tree_flatten(args)
     root = cache_dir()
     if root is None or _spread_over_devices(leaves):
         t0 = time.perf_counter()
         lowered = jax.jit(fn).lower(*args)
-        t1 = time.perf_counter()
-        exe = lowered.compile(compiler_options) if compiler_options else lowered.compile()
-        return Program(name, "traced", t1 - t0, time.perf_counter() - t1, exe)
+
+        def compile_traced():
+            exe = lowered.compile(compiler_options) if compiler_options else lowered.compile()
+            return exe, None, exe
+
+        return Lowered(name, "traced", time.perf_counter() - t0, compile_traced)
 
     # Arrays of a dtype JAX does not use in this mode (int64 with x64 off: a host index table,
     # or a device array made while x64 was on, such as a cached scene's) are passed as the
@@ -296,7 +347,7 @@ def compile_program(
     path = root / "programs" / f"{name}-{key}.jaxexport"
     held = _IN_PROCESS.get((str(root), key))
     if held is not None:
-        return Program(name, "memory", 0.0, 0.0, *held)
+        return Lowered(name, "memory", 0.0, lambda: held, Program(name, "memory", 0.0, 0.0, *held))
     t0 = time.perf_counter()
     exported = out_tree = None
     if path.exists():
@@ -319,14 +370,17 @@ def compile_program(
         out_tree = trees["out"]
         outputs.write_bytes(path, _entry(exported, out_tree))
 
-    def call(*xs: Any) -> Any:
-        return exe(*call_args(list(xs), canon))
+    def compile_exported():
+        lowered = jax.jit(exported.call).lower(*call_args(leaves, canon))
+        exe = lowered.compile(compiler_options) if compiler_options else lowered.compile()
 
-    t1 = time.perf_counter()
-    lowered = jax.jit(exported.call).lower(*call_args(leaves, canon))
-    exe = lowered.compile(compiler_options) if compiler_options else lowered.compile()
-    _IN_PROCESS[(str(root), key)] = (call, out_tree)
-    return Program(name, source, t1 - t0, time.perf_counter() - t1, call, out_tree)
+        def call(*xs: Any) -> Any:
+            return exe(*call_args(list(xs), canon))
+
+        _IN_PROCESS[(str(root), key)] = (call, out_tree, exe)
+        return call, out_tree, exe
+
+    return Lowered(name, source, time.perf_counter() - t0, compile_exported)
 
 
 MAGIC = b"objimp-program-1\n"

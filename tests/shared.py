@@ -1,7 +1,7 @@
 """The short experiments and the closed-loop runs the tests share.
 
 Compiling an MJX closed loop costs 20-60 s on a 2-core CPU, and a program is one per
-(scene, horizon, batch shape, dtype, solver setting, latency): a move, a gain or a world's
+(scene, horizon, batch shape, dtype, solver setting): a move, a gain, a world's latency or
 plant is an input of the program, not part of it. So every test takes its experiments
 from here, on one horizon per scene (:data:`HORIZON`), and the runs several tests read
 from the cached functions below: each distinct program is compiled once per session

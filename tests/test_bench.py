@@ -1,7 +1,8 @@
 """``objimp bench --evidence --rehearsal`` end to end on the CPU: every part of the GPU call at
-tiny sizes (its bench part is ``objimp bench --quick`` in float32, whose JSON has the documented
-keys with positive, finite numbers), the files it keeps, and a second call resumed from its
-tarball; the command's refusals; the time limit of chunked jobs.
+tiny sizes (its bench part is ``objimp bench --quick``'s sections in float32 on 2 worlds of
+0.25 s, whose JSON has the documented keys with positive, finite numbers), the files it
+keeps, and a second call resumed from its tarball; the command's refusals; the time limit of
+chunked jobs.
 
 The command runs in a subprocess: it sets JAX's precision for itself (float32, float64), which
 must not leak into the other tests' float64 session.
@@ -128,7 +129,11 @@ def test_rehearsal_runs_every_part_and_writes_its_json(rehearsal):
     assert _positive(bench["c_engine_all_threads_env_steps_per_s"])
     mc = json.loads((base / "ev" / "montecarlo.json").read_text())
     assert mc["n_worlds"] == 4 and mc["chunks"]["chunks_run"] == 2
-    assert mc["programs_by_source"]["traced"] + mc["programs_by_source"]["cache"] >= 1
+    # The bench measures the jobs' own program: the Monte Carlo runs the float64 bench's,
+    # which the bench compiled (or read from the cache of the session, where a test had).
+    assert mc["programs_by_source"] == {"traced": 0, "cache": 0, "memory": 1}
+    rows = bench["side_by_side"]["float64"]["per_batch"]
+    assert len(rows) == 1 and rows[0]["batch"] == 2 and rows[0]["program_source"] in ("traced", "cache")
     assert mc["second_compile"]["source"] == "cache"  # a second run's program comes from the cache
     tune = json.loads((base / "ev" / "tune.json").read_text())
     assert tune["iterations_done"] == tune["iterations"] == 3 and _positive(tune["s_per_iteration"])

@@ -18,9 +18,9 @@ SCENE = shared.experiment("fig4").scene
 def test_the_world_is_batched_and_the_model_shared():
     sc = engine.scene(SCENE)
     timing = paper.timing_for(shared.experiment("fig4"))
-    _, axes = engine.world_rollout(sc, timing, 3, latency=False)
+    _, axes = engine.world_rollout(sc, timing, 3)
     assert axes == (None, None, None, 0)
-    _, axes = engine.world_rollout(sc, timing, 3, latency=True, task_per_world=True)
+    _, axes = engine.world_rollout(sc, timing, 3, task_per_world=True)
     assert axes == (None, None, 0, 0)
 
 

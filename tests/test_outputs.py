@@ -109,6 +109,30 @@ class _Touch:
         return (pathlib.Path.touch, (self.path,))
 
 
+def test_options_that_xla_flags_already_set_leave_the_program_and_its_key_alone(tmp_path, monkeypatch):
+    """A compile option equal to one of ``XLA_FLAGS`` changes nothing: it is dropped before
+    the key (the bench's fast options and a job's none give one program under the tests'
+    flags); one that differs stays. A program lowered, then compiled, is held for the process."""
+    import jax.numpy as jnp
+
+    monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false")
+    fast = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
+    assert programs.beyond_xla_flags(fast) is None and programs.beyond_xla_flags(None) is None
+    assert programs.beyond_xla_flags({"xla_backend_optimization_level": 1}) == {"xla_backend_optimization_level": 1}
+    mixed = {**fast, "xla_llvm_disable_expensive_passes": True}
+    assert programs.beyond_xla_flags(mixed) == {"xla_llvm_disable_expensive_passes": True}
+    monkeypatch.setenv("OBJIMP_CACHE_DIR", str(tmp_path / "cache"))
+    args = (jnp.ones(3),)
+    lowered = programs.lower_program("options-test", lambda x: 2 * x, args, None, fast)
+    assert lowered.source == "traced"
+    prog = lowered.compile()
+    assert prog.source == "traced" and prog.executable is not None
+    np.testing.assert_array_equal(np.asarray(prog(*args)), 2.0)
+    again = programs.compile_program("options-test", lambda x: 2 * x, args)  # no options: the same key
+    assert again.source == "memory" and again.executable is prog.executable
+    assert len(list((tmp_path / "cache" / "programs").glob("options-test-*"))) == 1
+
+
 def _cached_program(tmp_path, monkeypatch):
     import jax.numpy as jnp
 

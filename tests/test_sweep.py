@@ -1,7 +1,7 @@
 """Sweep and Monte Carlo end to end on the short fig4 horizon (tests/shared.py): one
 compiled batched rollout (two worlds per chunk, float64: the README batch's program in
-float64) shared by every test of the module and by tests/test_closed_loop.py, and one
-with latency."""
+float64, which reads every world's latency) shared by every test of the module and by
+tests/test_closed_loop.py."""
 
 from __future__ import annotations
 
@@ -13,11 +13,12 @@ import re
 import subprocess
 import sys
 
+import jax
 import numpy as np
 import pytest
 import shared
 
-from objimp_jax import runtime
+from objimp_jax import engine, runtime
 from objimp_jax.experiments import config, montecarlo, reproduce, sweep, tables
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("dual_bar")]
@@ -238,23 +239,37 @@ def _rounding(k: str, v: float) -> float:
 
 
 def test_zero_latency_is_the_rollout_without_latency(tmp_path):
-    """The program with latency, at zero delay and jitter, runs the worlds the program
-    without latency runs (two programs: equal to rounding)."""
-    plain = montecarlo.run_montecarlo(_mc(), tmp_path / "a")  # the sweep's compiled rollout
-    zero = montecarlo.run_montecarlo(_mc(NO_LATENCY), tmp_path / "b")  # one with latency, at zero
+    """The batched program reads every world's delay and jitter (one program with latency
+    and without). Drawn at zero they give the rows of a run that draws none, to the bit,
+    and, world for world, the metrics of the single-world rollout, whose loop applies the
+    torques at the tick with no latency path at all (``objimp reproduce``'s program, held
+    by this session already), to rounding."""
+    plain = montecarlo.run_montecarlo(_mc(), tmp_path / "a")
+    zero = montecarlo.run_montecarlo(_mc(NO_LATENCY), tmp_path / "b")
     assert plain["n_worlds"] == zero["n_worlds"] == 2
     a, b = _rows(tmp_path / "a" / "results.csv"), _rows(tmp_path / "b" / "results.csv")
-    assert [list(r) for r in a] == [list(r) for r in b]
+    assert all(r["control_delay_steps"] == r["period_jitter_steps"] == "0" for r in b)
     for ra, rb in zip(a, b, strict=True):
-        for k, v in ra.items():
-            if (
-                v in ("True", "False")
-                or k.endswith(("_min", "_max", "_steps"))
-                or not k.startswith(("pos_", "int_", "rot_"))
-            ):
-                assert v == rb[k], k  # parameters and flags: the same
-            else:
-                assert abs(float(v) - float(rb[k])) <= _rounding(k, float(v)), k
+        assert ra == {k: rb[k] for k in ra}
+    cfg = _mc(NO_LATENCY)
+    exp = shared.experiment("fig4")
+    reproduce.mjx_program(exp)  # in memory already where the README's example ran
+    with runtime.precision("float64") as dtype:
+        runner = montecarlo.make_runner(cfg, dtype)
+        draws = {w: montecarlo.sample_world(cfg, runner.scene.k, w, runner.scene.n_joints) for w in range(2)}
+        worlds = montecarlo.world_batch(cfg, runner, runner.controller(), draws, [0, 1])
+        for w, row in enumerate(b):
+            one = jax.tree_util.tree_map(lambda x, w=w: x[w], worlds)
+            mx, d0 = engine.perturbed(runner.scene, runner.mx, runner.d0, one.plants)
+            args = (mx, d0, one.ctrl, runner.task, one.noise, one.key)  # no delay, no jitter
+            prog = reproduce.world_program(exp, runner.timing, args, dtype)
+            assert prog.source == "memory"
+            m = reproduce.experiment_metrics(exp, prog(*args), runner.scene.nominal.grasps)
+            got = tables.flat_columns({k: np.asarray([v]) for k, v in m.items()})
+            checked = [k for k in got if k.startswith(("pos_", "int_", "rot_")) and not k.endswith("_steps")]
+            assert len(checked) > 6
+            for k in checked:
+                assert abs(float(got[k][0]) - float(row[k])) <= _rounding(k, float(row[k])), (w, k)
 
 
 def test_latency_delays_the_torques(tmp_path):

@@ -69,7 +69,7 @@ class Problem:
         timing: controller.Timing | None = None,
     ):
         """The plant's solver setting is ``exp.solver`` (:mod:`objimp_jax.solvers`); with
-        ``latency`` every world carries an actuation delay and jitter; ``timing``: the module
+        ``latency`` the worlds draw an actuation delay and jitter (zero without); ``timing``: the module
         periods and the object board's lag (:mod:`objimp_jax.mjx_loop`; default the paper's)."""
         self.exp, self.dtype, self.space, self.spec, self.base = exp, dtype, space, spec, base_gains
         self.latency = latency
@@ -81,9 +81,7 @@ class Problem:
         self.compile_s = 0.0
         self.rollouts = 0  # world rollouts run (a gradient's P tangents ride on its rollout)
         self._exe: dict[Any, Any] = {}
-        rollout, (mx_axis, d_axis, _, world_axis) = engine.world_rollout(
-            self.scene, self.timing, self.n_windows, latency
-        )
+        rollout, (mx_axis, d_axis, _, world_axis) = engine.world_rollout(self.scene, self.timing, self.n_windows)
         scene, task, kind = self.scene, self.task, exp.kind
 
         def world(gains, mx0, d0, w):  # the task is a constant of the programs, not an argument
@@ -128,7 +126,6 @@ class Problem:
                 "scene": exp.scene,
                 "coulomb_scale": exp.coulomb_scale,
                 "kind": exp.kind,
-                "latency": self.latency,
                 "n_windows": self.n_windows,
                 "timing": t.key(),
                 "space": self.space.labels(),

@@ -221,7 +221,6 @@ def _gpu_program(pairs: list[tuple[str, int, Any, str]], n_mc: int, dtype) -> _P
         runner.timing,
         runner.n_windows_for(exp0),
         exp0.kind,
-        False,
         task_per_world=True,
         bounds=exp0.bounds,
     )
