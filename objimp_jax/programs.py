@@ -18,6 +18,10 @@ user's cache folder (``$OBJIMP_CACHE_DIR``, else ``$XDG_CACHE_HOME/objimp-jax``,
 Both hold code that runs as the user: a folder that another user owns or may write to is
 not used (the cache is off, with a warning; :func:`unsafe_reason`).
 
+One request of a key makes its program at a time: a lock per key (``locks/``,
+:class:`KeyLock`) makes a second request, in another process (jobs started side by side, a
+test worker beside another) or thread, wait for the first and read both caches.
+
 A program is also kept for the rest of the process: a second request for the same key (a
 job run again from Python, the next command of a script, a test) calls the executable it
 already has (``source`` ``"memory"``) instead of reading both caches again (reading a
@@ -40,6 +44,7 @@ import pathlib
 import sys
 import time
 import warnings
+import weakref
 from collections.abc import Callable
 from typing import Any
 
@@ -345,42 +350,98 @@ def lower_program(
     canon = [jax.dtypes.canonicalize_dtype(x.dtype if hasattr(x, "dtype") else np.asarray(x).dtype) for x in leaves]
     key = program_key(name, in_tree, leaves, key_parts or {}, compiler_options)
     path = root / "programs" / f"{name}-{key}.jaxexport"
-    held = _IN_PROCESS.get((str(root), key))
-    if held is not None:
-        return Lowered(name, "memory", 0.0, lambda: held, Program(name, "memory", 0.0, 0.0, *held))
+    lock = None
+    for attempt in range(2):  # before the key's lock, and once it is held (made meanwhile?)
+        held = _IN_PROCESS.get((str(root), key))
+        if held is not None:
+            if lock is not None:
+                lock.release()
+            return Lowered(name, "memory", 0.0, lambda held=held: held, Program(name, "memory", 0.0, 0.0, *held))
+        if attempt == 0:
+            lock = KeyLock(root / "locks" / f"{name}-{key}")
     t0 = time.perf_counter()
-    exported = out_tree = None
-    if path.exists():
-        try:
-            exported, out_tree = _read_entry(path.read_bytes(), canon, leaves)
-        except Exception as e:  # a damaged, foreign or mismatched file: trace again and replace it
-            warnings.warn(f"program cache: {path.name} refused ({e}); tracing again", stacklevel=2)
-            exported = out_tree = None
-    source = "cache" if exported is not None else "traced"
-    if exported is None:
-        trees: dict[str, Any] = {}
+    try:
+        exported = out_tree = None
+        if path.exists():
+            try:
+                exported, out_tree = _read_entry(path.read_bytes(), canon, leaves)
+            except Exception as e:  # a damaged, foreign or mismatched file: trace again and replace it
+                warnings.warn(f"program cache: {path.name} refused ({e}); tracing again", stacklevel=2)
+                exported = out_tree = None
+        source = "cache" if exported is not None else "traced"
+        if exported is None:
+            trees: dict[str, Any] = {}
 
-        def flat(*xs):
-            out = fn(*jax.tree_util.tree_unflatten(in_tree, list(xs)))
-            out_leaves, trees["out"] = jax.tree_util.tree_flatten(out)
-            return out_leaves
+            def flat(*xs):
+                out = fn(*jax.tree_util.tree_unflatten(in_tree, list(xs)))
+                out_leaves, trees["out"] = jax.tree_util.tree_flatten(out)
+                return out_leaves
 
-        avals = [jax.ShapeDtypeStruct(np.shape(x), c) for x, c in zip(leaves, canon, strict=True)]
-        exported = jax.export.export(jax.jit(flat))(*avals)
-        out_tree = trees["out"]
-        outputs.write_bytes(path, _entry(exported, out_tree))
+            avals = [jax.ShapeDtypeStruct(np.shape(x), c) for x, c in zip(leaves, canon, strict=True)]
+            exported = jax.export.export(jax.jit(flat))(*avals)
+            out_tree = trees["out"]
+            outputs.write_bytes(path, _entry(exported, out_tree))
+    except BaseException:
+        lock.release()
+        raise
 
     def compile_exported():
-        lowered = jax.jit(exported.call).lower(*call_args(leaves, canon))
-        exe = lowered.compile(compiler_options) if compiler_options else lowered.compile()
+        try:
+            lowered = jax.jit(exported.call).lower(*call_args(leaves, canon))
+            exe = lowered.compile(compiler_options) if compiler_options else lowered.compile()
 
-        def call(*xs: Any) -> Any:
-            return exe(*call_args(list(xs), canon))
+            def call(*xs: Any) -> Any:
+                return exe(*call_args(list(xs), canon))
 
-        _IN_PROCESS[(str(root), key)] = (call, out_tree, exe)
+            _IN_PROCESS[(str(root), key)] = (call, out_tree, exe)
+        finally:
+            lock.release()  # XLA's executable is in the cache now: a waiting request reads it
         return call, out_tree, exe
 
     return Lowered(name, source, time.perf_counter() - t0, compile_exported)
+
+
+# How long a request waits for another one (another process, or thread) making the same
+# program before it makes the program itself.
+LOCK_WAIT_S = 900.0
+
+
+class KeyLock:
+    """An exclusive lock on one program key (``flock`` of a file in the cache's ``locks/``),
+    taken before the caches are read and released once the program is compiled: a second
+    request of the same program, in this process or another (a test worker, a job started
+    beside another), waits for the first and then reads both caches instead of tracing and
+    compiling it again. Past :data:`LOCK_WAIT_S`, or where files cannot be locked, it goes
+    on unlocked. Released by :meth:`release`, else when collected or at exit."""
+
+    def __init__(self, path: pathlib.Path):
+        self.waited_s = 0.0
+        self._release: Callable[[], Any] = lambda: None
+        try:
+            import fcntl
+
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        except (ImportError, OSError):  # pragma: no cover - no POSIX locks here
+            return
+        t0 = time.perf_counter()
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.perf_counter() - t0 > LOCK_WAIT_S:
+                    os.close(fd)
+                    return
+                time.sleep(0.05)
+            except OSError:  # pragma: no cover - a file system without locks
+                os.close(fd)
+                return
+        self.waited_s = time.perf_counter() - t0
+        self._release = weakref.finalize(self, os.close, fd)  # closing the file releases the lock
+
+    def release(self) -> None:
+        self._release()
 
 
 MAGIC = b"objimp-program-1\n"

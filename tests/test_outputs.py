@@ -133,6 +133,40 @@ def test_options_that_xla_flags_already_set_leave_the_program_and_its_key_alone(
     assert len(list((tmp_path / "cache" / "programs").glob("options-test-*"))) == 1
 
 
+def test_a_second_request_of_a_program_waits_for_the_first_and_makes_nothing(tmp_path, monkeypatch):
+    """While one request makes a program (traced, not compiled yet), another of the same key
+    (here a thread; a process alike) waits on the key's lock, then takes the compiled program
+    instead of tracing and compiling it again."""
+    import threading
+
+    import jax.numpy as jnp
+
+    monkeypatch.setenv("OBJIMP_CACHE_DIR", str(tmp_path / "cache"))
+    args, traced = (jnp.ones(3),), []
+
+    def fn(x):
+        traced.append(1)
+        return 3 * x
+
+    first = programs.lower_program("lock-test", fn, args)
+    got = {}
+    second = threading.Thread(target=lambda: got.update(p=programs.compile_program("lock-test", fn, args)))
+    second.start()
+    second.join(0.5)
+    assert second.is_alive() and not got  # waiting for the first
+    prog = first.compile()
+    second.join(30)
+    assert got["p"].source == "memory" and got["p"].executable is prog.executable and traced == [1]
+    # A trace that fails leaves the key free.
+
+    def broken(x):
+        raise ZeroDivisionError("a trace that fails")
+
+    with pytest.raises(ZeroDivisionError):
+        programs.lower_program("lock-fail", broken, args)
+    assert programs.compile_program("lock-fail", lambda x: x - 1, args).source == "traced"
+
+
 def _cached_program(tmp_path, monkeypatch):
     import jax.numpy as jnp
 
