@@ -68,19 +68,28 @@ def problem():
 
 
 def test_forward_gradient_matches_central_differences(problem):
+    """The forward-mode Jacobian against central differences of the objective, every
+    perturbed gain set on every world in one batch of the tune's evaluation program (the
+    objective alone, no tangents: the search's and held-out check's program)."""
+    import jax
+    import jax.numpy as jnp
+
+    from objimp_jax.tuning import evaluate
+
     prob, worlds, theta, r = problem
+    n_p, n_w = len(theta), worlds.n
     with runtime.precision("float64"):
         h = 1e-4
-        fd = np.zeros_like(r["jac"])
-        for j in range(len(theta)):
-            e = np.zeros_like(theta)
-            e[j] = h
-            fd[:, j] = (
-                prob.value_and_jacobian(theta + e, worlds)["J"] - prob.value_and_jacobian(theta - e, worlds)["J"]
-            ) / (2 * h)
+        thetas = [theta + s * h * np.eye(n_p)[j] for j in range(n_p) for s in (1.0, -1.0)]
+        gains = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[prob.gains_of(t) for t in thetas for _ in range(n_w)])
+        pairs = evaluate.take(worlds, np.tile(np.arange(n_w), len(thetas)))
+        chunk = CFG.mc.common.chunk  # the rehearsal's 4 pairs: the shape its searches compiled
+        J = np.asarray(evaluate.evaluate_pairs(prob, gains, pairs, chunk)["J"]).reshape(n_p, 2, n_w)
+        fd = (J[:, 0] - J[:, 1]).T / (2 * h)
     assert np.all(np.isfinite(r["jac"])) and np.abs(fd).max() > 1e-2  # the objective does depend on the gains
     # Every entry within 2e-5 of the world's largest partial derivative (measured: 7.4e-6 and
-    # 4.5e-6 on the two worlds; the finite differences carry truncation and solver residue).
+    # 4.5e-6 on the two worlds, the same with the differences taken through the gradient's
+    # program or the evaluation's; they carry truncation and solver residue).
     tol = 2e-5 * np.abs(fd).max(axis=1, keepdims=True)
     assert np.all(np.abs(r["jac"] - fd) <= tol)
     # The two worlds differ (object mass, noise), and so do their gradients.
