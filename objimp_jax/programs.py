@@ -126,15 +126,14 @@ def _warn_once(message: str) -> None:
 
 def enable_xla_cache() -> pathlib.Path | None:
     """Point JAX's persistent compilation cache at ``cache_dir()/xla`` (nothing where the
-    cache is off); returns that folder. Every executable is kept, the small ones of single
-    operations too, so that a second run of a command compiles nothing at all."""
+    cache is off); returns that folder. Programs that compile in under a second are not kept."""
     d = cache_dir()
     if d is None:
         return None
     import jax
 
     jax.config.update("jax_compilation_cache_dir", str(d / "xla"))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return d / "xla"
 
