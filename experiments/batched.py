@@ -155,15 +155,9 @@ class Runner:
     def compile(self, args: tuple) -> programs.Program:
         """The batched rollout compiled for ``args`` (:meth:`program_args`), from the program
         cache where it holds it; recorded in :attr:`records`."""
-        prog = compile_batched(self._fn, args, self.exp, self.timing, self.n_windows)
+        prog = lower_batched(self._fn, args, self.exp, self.timing, self.n_windows).compile()
         self.records.append(prog.record())
         return prog
-
-
-def compile_batched(fn: Any, args: tuple, exp: paper.Experiment, timing: controller.Timing, n_windows: int):
-    """:func:`batched_program`'s ``fn`` of ``exp`` compiled for ``args`` ``(mx, d0, task,
-    worlds)``, through the program cache (:func:`lower_batched`)."""
-    return lower_batched(fn, args, exp, timing, n_windows).compile()
 
 
 def lower_batched(

@@ -306,7 +306,7 @@ class Lowered:
     name: str
     source: str
     trace_s: float
-    _compile: Callable[[], tuple[Callable[..., Any], Any, Any]]  # () -> (call, out_tree, executable)
+    _compile: Callable[[], tuple[Callable[..., Any], Any, Any]] | None  # () -> (call, out_tree, executable)
     _done: Program | None = None
 
     def compile(self) -> Program:
@@ -339,7 +339,7 @@ def lower_program(
         lowered = jax.jit(fn).lower(*args)
 
         def compile_traced():
-            exe = lowered.compile(compiler_options) if compiler_options else lowered.compile()
+            exe = _xla_compile(lowered, compiler_options)
             return exe, None, exe
 
         return Lowered(name, "traced", time.perf_counter() - t0, compile_traced)
@@ -350,15 +350,14 @@ def lower_program(
     canon = [jax.dtypes.canonicalize_dtype(x.dtype if hasattr(x, "dtype") else np.asarray(x).dtype) for x in leaves]
     key = program_key(name, in_tree, leaves, key_parts or {}, compiler_options)
     path = root / "programs" / f"{name}-{key}.jaxexport"
-    lock = None
-    for attempt in range(2):  # before the key's lock, and once it is held (made meanwhile?)
-        held = _IN_PROCESS.get((str(root), key))
+    held = _IN_PROCESS.get((str(root), key))
+    if held is None:
+        lock = KeyLock(root / "locks" / f"{name}-{key}")
+        held = _IN_PROCESS.get((str(root), key))  # made by another thread while this one waited
         if held is not None:
-            if lock is not None:
-                lock.release()
-            return Lowered(name, "memory", 0.0, lambda held=held: held, Program(name, "memory", 0.0, 0.0, *held))
-        if attempt == 0:
-            lock = KeyLock(root / "locks" / f"{name}-{key}")
+            lock.release()
+    if held is not None:
+        return Lowered(name, "memory", 0.0, None, Program(name, "memory", 0.0, 0.0, *held))
     t0 = time.perf_counter()
     try:
         exported = out_tree = None
@@ -387,8 +386,7 @@ def lower_program(
 
     def compile_exported():
         try:
-            lowered = jax.jit(exported.call).lower(*call_args(leaves, canon))
-            exe = lowered.compile(compiler_options) if compiler_options else lowered.compile()
+            exe = _xla_compile(jax.jit(exported.call).lower(*call_args(leaves, canon)), compiler_options)
 
             def call(*xs: Any) -> Any:
                 return exe(*call_args(list(xs), canon))
@@ -399,6 +397,11 @@ def lower_program(
         return call, out_tree, exe
 
     return Lowered(name, source, time.perf_counter() - t0, compile_exported)
+
+
+def _xla_compile(lowered: Any, options: dict[str, Any] | None) -> Any:
+    """XLA's compile of a ``jax.stages.Lowered``, with ``options`` where there are any."""
+    return lowered.compile(options) if options else lowered.compile()
 
 
 # How long a request waits for another one (another process, or thread) making the same
@@ -415,7 +418,6 @@ class KeyLock:
     on unlocked. Released by :meth:`release`, else when collected or at exit."""
 
     def __init__(self, path: pathlib.Path):
-        self.waited_s = 0.0
         self._release: Callable[[], Any] = lambda: None
         try:
             import fcntl
@@ -437,7 +439,6 @@ class KeyLock:
             except OSError:  # pragma: no cover - a file system without locks
                 os.close(fd)
                 return
-        self.waited_s = time.perf_counter() - t0
         self._release = weakref.finalize(self, os.close, fd)  # closing the file releases the lock
 
     def release(self) -> None:
